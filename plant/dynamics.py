@@ -1,0 +1,86 @@
+"""Fixed-step integration of arm + contact (SPEC.md section 1).
+
+Classical RK4 at a fixed step (config plant.integration.step_s). RK4 is stable for
+h * omega < 2.78 on an oscillator; docs/plant.md shows the default step gives well over
+20 steps per period of the stiffest contact the workspace can produce, and RK4's
+fourth-order error keeps a free arm's energy to 1e-4 over seconds, which semi-implicit
+Euler (first order on this non-separable Hamiltonian) does not at this step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from plant.arm import (
+    ArmParams,
+    coriolis_terms,
+    friction_terms,
+    jacobian_terms,
+    mass_terms,
+    tip_terms,
+)
+from plant.contact import ContactParams, contact_force
+from plant.surface import Surface
+
+# Columns of one integrated step's record.
+T, Q1, Q2, QD1, QD2, FX, FY, FN, FT, PEN = range(10)
+RECORD_WIDTH = 10
+
+
+@njit(cache=True)
+def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
+         arm: ArmParams, cp: ContactParams, surf: Surface,
+         bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+    m11, m12, m22 = mass_terms(q2, arm.p1, arm.p2, arm.p3)
+    c11, c12, c21, c22 = coriolis_terms(q2, qd1, qd2, arm.p3)
+    j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
+    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
+    vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
+    fx, fy, _, _, _ = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
+    f1, f2 = friction_terms(qd1, qd2, arm)
+    # M qdd = tau + friction + J^T F - C qd
+    r1 = tau1 + f1 + j11 * fx + j21 * fy - (c11 * qd1 + c12 * qd2)
+    r2 = tau2 + f2 + j12 * fx + j22 * fy - (c21 * qd1 + c22 * qd2)
+    det = m11 * m22 - m12 * m12
+    return qd1, qd2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+@njit(cache=True)
+def write_record(q1: float, q2: float, qd1: float, qd2: float, t: float,
+                 arm: ArmParams, cp: ContactParams, surf: Surface,
+                 bpos: np.ndarray, bh: np.ndarray, bw: float, row: np.ndarray) -> None:
+    """One record (columns T..PEN) of the plant at state (q, qd) and time t."""
+    j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
+    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
+    fx, fy, fn, ft, pen = contact_force(x, y, j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2,
+                                        t, surf, cp, bpos, bh, bw)
+    row[0], row[1], row[2], row[3], row[4] = t, q1, q2, qd1, qd2
+    row[5], row[6], row[7], row[8], row[9] = fx, fy, fn, ft, pen
+
+
+@njit(cache=True)
+def advance(state: np.ndarray, tau1: float, tau2: float, t0: float, h: float,
+            arm: ArmParams, cp: ContactParams, surf: Surface,
+            bpos: np.ndarray, bh: np.ndarray, bw: float, out: np.ndarray) -> None:
+    """Integrate len(out) steps from state (q1, q2, qd1, qd2) at t0 under a held torque
+    (already saturated), updating state in place and writing one record per step, taken
+    at the step's end."""
+    q1, q2, qd1, qd2 = state[0], state[1], state[2], state[3]
+    for k in range(out.shape[0]):
+        t = t0 + k * h
+        a1, a2, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
+        b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
+                              qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
+                              arm, cp, surf, bpos, bh, bw)
+        c1, c2, c3, c4 = _rhs(q1 + 0.5 * h * b1, q2 + 0.5 * h * b2, qd1 + 0.5 * h * b3,
+                              qd2 + 0.5 * h * b4, tau1, tau2, t + 0.5 * h,
+                              arm, cp, surf, bpos, bh, bw)
+        d1, d2, d3, d4 = _rhs(q1 + h * c1, q2 + h * c2, qd1 + h * c3, qd2 + h * c4,
+                              tau1, tau2, t + h, arm, cp, surf, bpos, bh, bw)
+        q1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        q2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        qd1 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        qd2 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        write_record(q1, q2, qd1, qd2, t0 + (k + 1) * h, arm, cp, surf, bpos, bh, bw, out[k])
+    state[0], state[1], state[2], state[3] = q1, q2, qd1, qd2

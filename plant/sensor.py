@@ -1,0 +1,200 @@
+"""The force/torque sensor's analog side (SPEC.md section 1, "Force sensor front end").
+
+Six strain-gauge bridges see the wrench on the tool: the contact reaction, the tool's
+weight and the shaking of the air vane motor's unbalance (1x and 2x shaft speed). Each
+bridge adds its offset, a temperature drift and electrical noise, then goes through a
+2nd-order Butterworth anti-alias low-pass. The force DSP samples these voltages (at any
+instant: linear interpolation between plant steps) through a 12-bit ADC.
+
+Noise therefore appears for physical reasons: the tool lines are real vibration; what the
+DSP sees of them depends on its sampling rate (aliasing); the ADC adds quantisation.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from plant.dynamics import FX, FY, Q1, Q2, T
+from plant.noise import gaussian
+
+N_GAUGES = 6
+
+
+class SensorParams(NamedTuple):
+    """The front end's constants, flat for numba."""
+
+    tip_offset: float
+    tool_weight: float
+    tool_com: float
+    unbalance1: float
+    unbalance2: float
+    tool_omega: float
+    noise_v: float
+    ambient: float
+    warmup_rise: float
+    warmup_tau: float
+    seed: int
+    step: float
+
+
+def sensor_params(cfg: dict, seed: int) -> SensorParams:
+    """Build the front end's constants from a validated config."""
+    s, tool = cfg["plant"]["sensor"], cfg["plant"]["tool"]
+    on = tool["running"]
+    return SensorParams(
+        s["tip_offset_m"], s["tool_weight_N"], s["tool_com_m"],
+        tool["unbalance_N"] if on else 0.0, tool["unbalance_2x_N"] if on else 0.0,
+        2.0 * math.pi * tool["speed_rpm"] / 60.0, s["noise_v"],
+        s["ambient_c"], s["warmup_rise_c"], s["warmup_time_constant_s"],
+        int(seed), cfg["plant"]["integration"]["step_s"],
+    )
+
+
+def butterworth2(cutoff_hz: float, sample_rate_hz: float) -> np.ndarray:
+    """(b0, b1, b2, a1, a2) of a 2nd-order Butterworth low-pass by the bilinear transform
+    with pre-warping (the RBJ cookbook form), unit gain at DC."""
+    w0 = 2.0 * math.pi * min(cutoff_hz, 0.45 * sample_rate_hz) / sample_rate_hz
+    alpha = math.sin(w0) / (2.0 * (1.0 / math.sqrt(2.0)))
+    cw = math.cos(w0)
+    a0 = 1.0 + alpha
+    return np.array([(1 - cw) / 2 / a0, (1 - cw) / a0, (1 - cw) / 2 / a0,
+                     -2 * cw / a0, (1 - alpha) / a0])
+
+
+@njit(cache=True)
+def temperature(t: float, sp: SensorParams) -> float:
+    """Sensor body temperature: ambient plus an exponential warm-up."""
+    return sp.ambient + sp.warmup_rise * (1.0 - math.exp(-t / sp.warmup_tau))
+
+
+@njit(cache=True)
+def sensor_wrench(t: float, theta: float, fx: float, fy: float, sp: SensorParams,
+                  out: np.ndarray) -> None:
+    """The wrench (Fx, Fy, Fz, Mx, My, Mz) on the sensor, in its frame, which turns with
+    link 2 (theta = q1 + q2): the contact reaction at the tip, the tool's weight, and the
+    unbalance force of the spinning tool at its centre of mass."""
+    c, s = math.cos(theta), math.sin(theta)
+    fxs = c * fx + s * fy
+    fys = -s * fx + c * fy
+    w = sp.tool_omega * t
+    vx = sp.unbalance1 * math.cos(w) + sp.unbalance2 * math.cos(2.0 * w + 0.7)
+    vy = sp.unbalance1 * math.sin(w) + sp.unbalance2 * math.sin(2.0 * w + 0.7)
+    out[0] = fxs + vx
+    out[1] = fys + vy
+    out[2] = -sp.tool_weight
+    out[3] = 0.0
+    out[4] = sp.tool_com * sp.tool_weight
+    out[5] = sp.tip_offset * fys + sp.tool_com * vy
+
+
+@njit(cache=True)
+def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndarray,
+                 bias: np.ndarray, drift: np.ndarray, lp: np.ndarray, lp_state: np.ndarray,
+                 primed: bool, out: np.ndarray) -> None:
+    """Bridge voltages after the anti-alias filter, one row per plant record."""
+    w = np.empty(N_GAUGES)
+    raw = np.empty(N_GAUGES)
+    b0, b1, b2, a1, a2 = lp[0], lp[1], lp[2], lp[3], lp[4]
+    for k in range(records.shape[0]):
+        t = records[k, T]
+        sensor_wrench(t, records[k, Q1] + records[k, Q2], records[k, FX], records[k, FY], sp, w)
+        dtemp = temperature(t, sp) - sp.ambient
+        step = int(round(t / sp.step))
+        for i in range(N_GAUGES):
+            acc = 0.0
+            for j in range(N_GAUGES):
+                acc += gauge_of_wrench[i, j] * w[j]
+            raw[i] = acc + bias[i] + drift[i] * dtemp + sp.noise_v * gaussian(sp.seed, step, i)
+        if not primed and k == 0:
+            for i in range(N_GAUGES):  # start the filter at rest on its first input
+                lp_state[i, 0] = (1.0 - b0) * raw[i]
+                lp_state[i, 1] = (b2 - a2) * raw[i]
+        for i in range(N_GAUGES):  # direct form II transposed
+            x = raw[i]
+            y = b0 * x + lp_state[i, 0]
+            lp_state[i, 0] = b1 * x - a1 * y + lp_state[i, 1]
+            lp_state[i, 1] = b2 * x - a2 * y
+            out[k, i] = y
+
+
+class AnalogFrontEnd:
+    """The six bridge signals as continuous voltages the force DSP can sample at any time
+    within the span the plant has integrated (the last chunk and the instant before it)."""
+
+    def __init__(self, cfg: dict, seed: int) -> None:
+        s = cfg["plant"]["sensor"]
+        self.params = sensor_params(cfg, seed)
+        self.calibration = np.array(s["calibration"], dtype=float)
+        self.gauge_of_wrench = np.linalg.inv(self.calibration)
+        self.bias = np.array(s["bias_v"], dtype=float)
+        self.drift = np.array(s["drift_v_per_c"], dtype=float)
+        self.lp = butterworth2(s["analog_cutoff_hz"], 1.0 / self.params.step)
+        self._state = np.zeros((N_GAUGES, 2))
+        self._primed = False
+        self._t = np.empty(0)
+        self._v = np.empty((0, N_GAUGES))
+
+    def process(self, records: np.ndarray) -> np.ndarray:
+        """Filter one chunk of plant records into bridge voltages (n, 6) and keep them
+        for sampling."""
+        out = np.empty((records.shape[0], N_GAUGES))
+        analog_chunk(records, self.params, self.gauge_of_wrench, self.bias, self.drift,
+                     self.lp, self._state, self._primed, out)
+        self._primed = True
+        if self._t.size:  # keep the previous chunk's last instant to interpolate across
+            self._t = np.concatenate((self._t[-1:], records[:, T]))
+            self._v = np.concatenate((self._v[-1:], out))
+        else:
+            self._t, self._v = records[:, T].copy(), out
+        return out
+
+    def span(self) -> tuple[float, float]:
+        """The time span sample() can answer for."""
+        return float(self._t[0]), float(self._t[-1])
+
+    def sample(self, t: float) -> np.ndarray:
+        """Bridge voltages at time t (linear interpolation between plant steps)."""
+        ts = self._t
+        if ts.size == 0 or t < ts[0] - 1e-12 or t > ts[-1] + 1e-12:
+            raise ValueError(f"sensor sampled at {t:.6f} s outside the integrated span")
+        i = int(np.searchsorted(ts, t))
+        if i <= 0:
+            return self._v[0].copy()
+        if i >= ts.size:
+            return self._v[-1].copy()
+        a = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+        return (1.0 - a) * self._v[i - 1] + a * self._v[i]
+
+    def temperature(self, t: float) -> float:
+        """The sensor's temperature channel at time t, degC."""
+        return temperature(t, self.params)
+
+
+class Adc:
+    """A bipolar ADC: volts in, integer counts out, with the saturation the sensor DSP's
+    check looks for."""
+
+    def __init__(self, bits: int, range_v: float) -> None:
+        self.bits = bits
+        self.range_v = range_v
+        self.lsb = 2.0 * range_v / 2**bits
+        self.lo, self.hi = -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
+
+    @classmethod
+    def from_config(cls, cfg: dict) -> Adc:
+        s = cfg["plant"]["sensor"]
+        return cls(s["adc_bits"], s["adc_range_v"])
+
+    def convert(self, volts: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(counts, saturated): counts rounded to the nearest code, clipped to the range."""
+        raw = np.rint(np.asarray(volts) / self.lsb)
+        counts = np.clip(raw, self.lo, self.hi).astype(np.int32)
+        return counts, bool(np.any((raw < self.lo) | (raw > self.hi)))
+
+    def volts(self, counts: np.ndarray) -> np.ndarray:
+        """The voltage a code stands for."""
+        return np.asarray(counts, dtype=float) * self.lsb

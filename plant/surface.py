@@ -1,0 +1,115 @@
+"""The workpieces (SPEC.md section 1): unilateral constraint surfaces phi(x) <= 0 in free
+space, with phi the signed distance into the material.
+
+Conventions (ours): n is the unit outward normal, from the workpiece into free space. The
+reference tangent t points along +y on the wall (the direction the wall task travels from
+A to B; t is n turned -90 degrees) and counter-clockwise on the cylinder (n turned +90).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from plant.arm import jacobian
+
+WALL = 0
+CYLINDER = 1
+
+
+class Surface(NamedTuple):
+    """One surface, flat for numba: kind WALL uses alpha and d; CYLINDER the centre and R."""
+
+    kind: int
+    alpha: float
+    d: float
+    cx: float
+    cy: float
+    radius: float
+
+
+def wall(alpha: float, d: float) -> Surface:
+    """The straight wall x + y tan(alpha) = d."""
+    return Surface(WALL, alpha, d, 0.0, 0.0, 0.0)
+
+
+def cylinder(cx: float, cy: float, radius: float) -> Surface:
+    """A cylinder of the given centre and radius, the robot outside it."""
+    return Surface(CYLINDER, 0.0, 0.0, cx, cy, radius)
+
+
+def true_surface(cfg: dict) -> Surface:
+    """The surface the plant's tip really meets (the wall at d - zeta)."""
+    p = cfg["plant"]
+    if p["contact"]["surface"] == "wall":
+        w = p["wall"]
+        return wall(w["alpha_rad"], w["d_believed_m"] - w["zeta_m"])
+    c = p["cylinder"]
+    return cylinder(c["center_m"][0], c["center_m"][1], c["radius_m"])
+
+
+def believed_surface(cfg: dict) -> Surface:
+    """The surface the planner believes in (the wall at d)."""
+    p = cfg["plant"]
+    if p["contact"]["surface"] == "wall":
+        w = p["wall"]
+        return wall(w["alpha_rad"], w["d_believed_m"])
+    return true_surface(cfg)
+
+
+@njit(cache=True)
+def surface_frame(x: float, y: float, s: Surface) -> tuple:
+    """(phi, nx, ny, tx, ty, arc) at the point (x, y): signed distance (> 0 inside the
+    material), outward normal, tangent, and the arc-length coordinate along the surface."""
+    if s.kind == WALL:
+        ca, sa = math.cos(s.alpha), math.sin(s.alpha)
+        phi = x * ca + y * sa - s.d * ca
+        nx, ny = -ca, -sa
+        tx, ty = -sa, ca
+        return phi, nx, ny, tx, ty, x * tx + y * ty
+    dx, dy = x - s.cx, y - s.cy
+    r = math.hypot(dx, dy)
+    if r < 1e-12:
+        r = 1e-12
+    nx, ny = dx / r, dy / r
+    return s.radius - r, nx, ny, -ny, nx, s.radius * math.atan2(dy, dx)
+
+
+@njit(cache=True)
+def burr_offset(arc: float, positions: np.ndarray, heights: np.ndarray, width: float) -> float:
+    """How far the burrs stand out of the nominal surface at arc coordinate arc."""
+    h = 0.0
+    for i in range(positions.shape[0]):
+        u = (arc - positions[i]) / width
+        if -4.0 < u < 4.0:
+            h += heights[i] * math.exp(-u * u)
+    return h
+
+
+def burrs(cfg: dict, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
+    """Seeded burr positions (arc coordinate, centred on the task's contact zone) and heights."""
+    sf = cfg["plant"]["surface_finish"]
+    span, spacing = sf["burr_span_m"], sf["burr_spacing_m"]
+    count = int(round(span / spacing)) if sf["burr_height_m"] > 0 else 0
+    positions = np.sort(rng.uniform(-span / 2, span / 2, count))
+    heights = sf["burr_height_m"] * rng.uniform(0.5, 1.0, count)
+    return positions, heights, sf["burr_width_m"]
+
+
+def frame(p: np.ndarray, s: Surface) -> tuple[float, np.ndarray, np.ndarray]:
+    """(phi, n, t) at point p, as arrays."""
+    phi, nx, ny, tx, ty, _ = surface_frame(float(p[0]), float(p[1]), s)
+    return phi, np.array([nx, ny]), np.array([tx, ty])
+
+
+def projections(
+    q: np.ndarray, n: np.ndarray, l1: float, l2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(P_phi, Q_phi): joint space onto the constraint normal v = J^T n, and onto its
+    complement (the directions that slide along the surface)."""
+    v = jacobian(q, l1, l2).T @ n
+    P = np.outer(v, v) / float(v @ v)
+    return P, np.eye(2) - P

@@ -1,0 +1,247 @@
+"""One schema for every rig config: the defaults file declares the keys and their types,
+this module adds the ranges. Loading is strict, so a typo in a key or a unit never runs
+silently with a default in its place."""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
+DEFAULTS_FILE = CONFIG_DIR / "rig.toml"
+
+
+class ConfigError(ValueError):
+    """A config problem, worded as one line that names the file and the key."""
+
+
+# Ranges: key -> (low, high, low_inclusive). None means unbounded. Lists are checked
+# element by element.
+_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
+    "plant.arm.p1": (0.0, None, False),
+    "plant.arm.p2": (0.0, None, False),
+    "plant.arm.p3": (0.0, None, True),
+    "plant.arm.l1": (0.0, None, False),
+    "plant.arm.l2": (0.0, None, False),
+    "plant.friction.viscous": (0.0, None, True),
+    "plant.friction.coulomb": (0.0, None, True),
+    "plant.friction.smoothing_rad_s": (0.0, None, False),
+    "plant.motor.torque_limit": (0.0, None, False),
+    "plant.motor.speed_limit_rev_s": (0.0, None, False),
+    "plant.resolver.counts_per_rev": (1, None, True),
+    "plant.integration.step_s": (1e-7, 1e-3, True),
+    "plant.wall.alpha_rad": (-1.0, 1.0, True),
+    "plant.wall.d_believed_m": (0.0, None, False),
+    "plant.wall.zeta_m": (0.0, 0.05, True),
+    "plant.cylinder.radius_m": (0.0, None, False),
+    "plant.contact.stiffness": (0.0, None, False),
+    "plant.contact.exponent": (1.0, 2.0, True),
+    "plant.contact.damping_s_per_m": (0.0, None, True),
+    "plant.contact.loss_gap_m": (0.0, None, True),
+    "plant.contact.slip_smoothing_m_s": (0.0, None, False),
+    "plant.surface_finish.burr_height_m": (0.0, 1e-3, True),
+    "plant.surface_finish.burr_width_m": (0.0, None, False),
+    "plant.surface_finish.burr_spacing_m": (0.0, None, False),
+    "plant.surface_finish.burr_span_m": (0.0, None, True),
+    "plant.tool.finishing_mode": (0, 2, True),
+    "plant.tool.friction_coefficient": (0.0, 2.0, True),
+    "plant.tool.grinding_coefficient_mode1": (0.0, 5.0, True),
+    "plant.tool.grinding_coefficient_mode2": (0.0, 5.0, True),
+    "plant.tool.speed_rpm": (0.0, 60000.0, True),
+    "plant.tool.unbalance_N": (0.0, None, True),
+    "plant.tool.unbalance_2x_N": (0.0, None, True),
+    "plant.tool.bearing_runout_m": (0.0, 1e-4, True),
+    "plant.tool.bearing_freq_hz": (0.0, None, True),
+    "plant.sensor.tip_offset_m": (0.0, None, True),
+    "plant.sensor.tool_weight_N": (0.0, None, True),
+    "plant.sensor.analog_cutoff_hz": (1.0, None, True),
+    "plant.sensor.noise_v": (0.0, None, True),
+    "plant.sensor.adc_bits": (4, 24, True),
+    "plant.sensor.adc_range_v": (0.0, None, False),
+    "plant.sensor.warmup_time_constant_s": (0.0, None, False),
+    "impact.cut_distance_m": (0.0, 0.05, False),
+    "impact.window_s": (0.0, 10.0, False),
+    "impact.friction_coefficient": (0.0, 2.0, True),
+    "impact.speeds_mps": (0.0, 2.0, False),
+    "impact.angles_deg": (0.0, 90.0, False),
+    "run.seed": (0, 2**63 - 1, True),
+}
+
+_CHOICES: dict[str, frozenset[str]] = {
+    "plant.contact.surface": frozenset({"wall", "cylinder"}),
+    "impact.elbows": frozenset({"up", "down"}),
+}
+
+# Lists whose length the user chooses; every other list keeps the default's length.
+_FREE_LENGTH = frozenset({"impact.speeds_mps", "impact.angles_deg", "impact.elbows"})
+
+
+def _read_toml(path: Path) -> dict[str, Any]:
+    try:
+        with path.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such config file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{path}: TOML syntax error: {e}") from None
+
+
+def _type_name(v: Any) -> str:
+    if isinstance(v, bool):
+        return "boolean"
+    if isinstance(v, int):
+        return "integer"
+    if isinstance(v, float):
+        return "number"
+    if isinstance(v, str):
+        return "string"
+    if isinstance(v, list):
+        return "list"
+    if isinstance(v, dict):
+        return "table"
+    return type(v).__name__
+
+
+def _coerce_scalar(where: str, key: str, default: Any, value: Any) -> Any:
+    """Check one scalar against its default's type; ints are accepted for floats."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: {key}: expected a boolean, got {_type_name(value)}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: {key}: expected an integer, got {_type_name(value)}")
+        return value
+    if isinstance(default, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: {key}: expected a number, got {_type_name(value)}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: {key}: must be finite, got {value}")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: {key}: expected a string, got {_type_name(value)}")
+        return value
+    raise ConfigError(f"{where}: {key}: unsupported default type")  # pragma: no cover
+
+
+def _check_range(where: str, key: str, value: Any) -> None:
+    if key in _CHOICES:
+        items = value if isinstance(value, list) else [value]
+        for item in items:
+            if item not in _CHOICES[key]:
+                valid = ", ".join(sorted(_CHOICES[key]))
+                raise ConfigError(f"{where}: {key}: {item!r} is not one of {valid}")
+    if key not in _RANGES:
+        return
+    lo, hi, lo_inclusive = _RANGES[key]
+    items = _flatten(value) if isinstance(value, list) else [value]
+    for item in items:
+        if lo is not None and (item < lo or (item == lo and not lo_inclusive)):
+            rel = ">=" if lo_inclusive else ">"
+            raise ConfigError(f"{where}: {key}: must be {rel} {lo}, got {item}")
+        if hi is not None and item > hi:
+            raise ConfigError(f"{where}: {key}: must be <= {hi}, got {item}")
+
+
+def _flatten(value: list[Any]) -> Iterable[Any]:
+    for v in value:
+        if isinstance(v, list):
+            yield from _flatten(v)
+        else:
+            yield v
+
+
+def _coerce(where: str, key: str, default: Any, value: Any) -> Any:
+    if isinstance(default, list):
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: {key}: expected a list, got {_type_name(value)}")
+        if key in _FREE_LENGTH:
+            if not value:
+                raise ConfigError(f"{where}: {key}: must not be empty")
+            proto = default[0]
+            out = [_coerce(where, f"{key}[{i}]", proto, v) for i, v in enumerate(value)]
+        else:
+            if len(value) != len(default):
+                raise ConfigError(
+                    f"{where}: {key}: expected {len(default)} items, got {len(value)}"
+                )
+            out = [_coerce(where, f"{key}[{i}]", d, v) for i, (d, v) in
+                   enumerate(zip(default, value, strict=True))]
+        return out
+    if isinstance(default, dict):  # pragma: no cover - tables are merged, not coerced
+        raise ConfigError(f"{where}: {key}: expected a table")
+    return _coerce_scalar(where, key, default, value)
+
+
+def _merge(where: str, base: dict[str, Any], update: Mapping[str, Any], prefix: str) -> None:
+    for k, v in update.items():
+        key = f"{prefix}{k}"
+        if k not in base:
+            raise ConfigError(f"{where}: {key}: unknown key")
+        if isinstance(base[k], dict):
+            if not isinstance(v, dict):
+                raise ConfigError(f"{where}: {key}: expected a table, got {_type_name(v)}")
+            _merge(where, base[k], v, f"{key}.")
+        else:
+            value = _coerce(where, key, base[k], v)
+            _check_range(where, key, value)
+            base[k] = value
+
+
+def _parse_override(item: str) -> tuple[str, Any]:
+    if "=" not in item:
+        raise ConfigError(f"--set {item}: expected key=value")
+    key, raw = item.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"--set {item}: empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word is a string: --set plant.contact.surface=cylinder
+    return key, value
+
+
+def _nest(key: str, value: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    node = out
+    parts = key.split(".")
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+    node[parts[-1]] = value
+    return out
+
+
+_DEFAULTS_CACHE: dict[str, Any] | None = None
+
+
+def defaults() -> dict[str, Any]:
+    """The validated default rig (a fresh copy each call)."""
+    global _DEFAULTS_CACHE
+    if _DEFAULTS_CACHE is None:
+        raw = _read_toml(DEFAULTS_FILE)
+        # The defaults validate against their own ranges too.
+        checked = copy.deepcopy(raw)
+        _merge(str(DEFAULTS_FILE), checked, raw, "")
+        _DEFAULTS_CACHE = checked
+    return copy.deepcopy(_DEFAULTS_CACHE)
+
+
+def load_config(
+    files: Iterable[str | Path] = (), overrides: Iterable[str] = ()
+) -> dict[str, Any]:
+    """Defaults, then each file in order, then each ``key=value`` override."""
+    cfg = defaults()
+    for f in files:
+        path = Path(f)
+        _merge(str(path), cfg, _read_toml(path), "")
+    for item in overrides:
+        key, value = _parse_override(item)
+        _merge(f"--set {key}", cfg, _nest(key, value), "")
+    return cfg

@@ -1,0 +1,90 @@
+"""The five free-impact behaviours of SPEC.md section 1 over the thesis's sweep grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from plant.impact import run_impact, sweep
+from shared.config import load_config
+
+
+@pytest.fixture(scope="module")
+def grid() -> list[dict]:
+    return sweep(load_config())
+
+
+def _by(rows: list[dict], elbow: str) -> dict:
+    return {(r["speed_mps"], r["angle_deg"]): r for r in rows if r["elbow"] == elbow}
+
+
+def test_grid_is_the_thesis_grid(grid):
+    assert len(grid) == 24
+    assert {r["speed_mps"] for r in grid} == {0.1, 0.2, 0.3}
+    assert {r["angle_deg"] for r in grid} == {30.0, 45.0, 60.0, 90.0}
+
+
+def test_1_normal_speed_always_drops(grid):
+    for r in grid:
+        assert r["v_n_before"] < 0 < r["v_n_after"]
+        assert abs(r["v_n_after"]) < abs(r["v_n_before"])
+
+
+def test_2_tangential_jump_follows_mobility_and_flips_with_the_elbow(grid):
+    # n outward (approach v_n < 0): the jump has the sign of +t^T H n (of -t^T H n with
+    # the normal taken into the wall).
+    for r in grid:
+        assert np.sign(r["v_t_jump"]) == np.sign(r["tHn"])
+        assert r["v_t_jump"] == pytest.approx(r["v_t_jump_ideal"], rel=0.05)
+    up, down = _by(grid, "up"), _by(grid, "down")
+    for key in up:
+        assert np.sign(up[key]["v_t_jump"]) == -np.sign(down[key]["v_t_jump"])
+    for elbow in (up, down):  # the jump grows with the impact angle
+        for s in (0.1, 0.2, 0.3):
+            jumps = [abs(elbow[(s, a)]["v_t_jump"]) for a in (30.0, 45.0, 60.0, 90.0)]
+            assert np.all(np.diff(jumps) > 0)
+
+
+def test_3_tangential_impulse_is_at_most_a_tenth_of_normal(grid):
+    for r in grid:
+        assert r["impulse_n"] > 0
+        assert r["impulse_ratio"] <= 0.10
+
+
+def test_4_energy_drops_more_at_higher_speed(grid):
+    for elbow in ("up", "down"):
+        rows = _by(grid, elbow)
+        for a in (30.0, 45.0, 60.0, 90.0):
+            drops = [-rows[(s, a)]["energy_drop_ratio"] for s in (0.1, 0.2, 0.3)]
+            assert drops[0] > 0 and np.all(np.diff(drops) > 0)
+
+
+def test_4_energy_drop_with_angle_elbow_down_grows_elbow_up_follows_inertia(grid):
+    """Elbow down: the drop ratio grows with the impact angle, as the thesis saw. Elbow up
+    (same +y travel) it does not, and the rig says why rather than hiding it: K- depends on
+    the approach direction through the tip's inertia Lambda = H^-1, and for elbow up the
+    45 deg direction lies near the ellipse's light axis while head-on is heavy, so the same
+    loss is a larger fraction of a smaller K-. The energy balance is checked at every grid
+    point, so the trend comes from the mechanics, not from the integrator."""
+    down = _by(grid, "down")
+    for s in (0.1, 0.2, 0.3):
+        drops = [-down[(s, a)]["energy_drop_ratio"] for a in (30.0, 45.0, 60.0, 90.0)]
+        assert np.all(np.diff(drops) > 0)
+    for r in grid:  # work-energy theorem over the impact
+        dk = r["kinetic_energy_after"] - r["kinetic_energy_before"]
+        assert dk < 0
+        assert r["work_contact"] + r["work_joint_friction"] == pytest.approx(dk, rel=0.01)
+    up = _by(grid, "up")
+    for s in (0.1, 0.2, 0.3):  # kinetic energy per speed^2 = u^T Lambda u / 2
+        m45 = 2 * up[(s, 45.0)]["kinetic_energy_before"] / s**2
+        m90 = 2 * up[(s, 90.0)]["kinetic_energy_before"] / s**2
+        assert m90 > 4 * m45
+        assert -up[(s, 45.0)]["energy_drop_ratio"] > -up[(s, 90.0)]["energy_drop_ratio"]
+
+
+def test_5_no_bounce_below_a_small_normal_speed(cfg, grid):
+    cfg["impact"]["cut_distance_m"] = 2e-6  # cut right at the wall: friction would stop it
+    for elbow in ("up", "down"):
+        slow = run_impact(cfg, 0.002, 90.0, elbow)
+        assert slow["bounces"] == 0
+    assert all(r["bounces"] >= 1 for r in grid)  # 0.1 m/s and above always bounce here
