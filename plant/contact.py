@@ -14,7 +14,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from plant.surface import Surface, burr_offset, surface_frame
+from plant.burrs import burr_offset
+from shared.surface import Surface, surface_frame
 
 
 class ContactParams(NamedTuple):

@@ -6,13 +6,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant.arm import ArmParams, arm_params, saturate
+from plant.burrs import burrs
 from plant.contact import contact_params
 from plant.dynamics import RECORD_WIDTH, advance, write_record
 from plant.ground_truth import ContactMonitor
 from plant.resolver import Resolver
 from plant.sensor import AnalogFrontEnd
-from plant.surface import burrs, true_surface
+from shared.arm import ArmParams, arm_params, saturate
+from shared.surface import true_surface
 
 
 class Plant:

@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from plant.arm import (
+from plant.contact import ContactParams, contact_force
+from shared.arm import (
     ArmParams,
     coriolis_terms,
     friction_terms,
@@ -20,8 +21,7 @@ from plant.arm import (
     mass_terms,
     tip_terms,
 )
-from plant.contact import ContactParams, contact_force
-from plant.surface import Surface
+from shared.surface import Surface
 
 # Columns of one integrated step's record.
 T, Q1, Q2, QD1, QD2, FX, FY, FN, FT, PEN = range(10)

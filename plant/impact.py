@@ -18,10 +18,10 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
-from plant.arm import friction_terms, inverse_kinematics, jacobian, kinetic_energy, tip_mobility
 from plant.core import Plant
 from plant.dynamics import FN, FT, FX, FY, PEN, Q1, Q2, QD1, QD2, RECORD_WIDTH
-from plant.surface import frame, wall
+from shared.arm import friction_terms, inverse_kinematics, jacobian, kinetic_energy, tip_mobility
+from shared.surface import frame, wall
 
 FIELDS = (
     "speed_mps", "angle_deg", "elbow", "v_n_before", "v_n_after", "v_t_before", "v_t_after",

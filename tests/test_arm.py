@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from plant.arm import (
+from plant.core import Plant
+from shared.arm import (
     coriolis_matrix,
     forward_kinematics,
     inverse_kinematics,
@@ -15,8 +16,7 @@ from plant.arm import (
     mass_matrix,
     regressor,
 )
-from plant.core import Plant
-from plant.surface import frame, projections, wall
+from shared.surface import frame, projections, wall
 
 BETA = np.array([3.162, 0.12, 0.18])
 L1, L2 = 0.36, 0.30

@@ -19,7 +19,7 @@ def _write(tmp_path, text: str):
     ("[plant.contact]\nstiffness = -1.0\n", "plant.contact.stiffness: must be > 0.0"),
     ("[plant.motor]\ntorque_limit = [245.0]\n", "plant.motor.torque_limit: expected 2 items"),
     ("[plant.tool]\nrunning = 1\n", "plant.tool.running: expected a boolean"),
-    ("[plant.contact]\nsurface = 'sphere'\n", "'sphere' is not one of cylinder, wall"),
+    ("[plant.contact]\nsurface = 'sphere'\n", "'sphere' is not one of cylinder, none, wall"),
     ("[plant]\narm = 3\n", "plant.arm: expected a table"),
     ("[plant.arm\np1 = 1\n", "TOML syntax error"),
     ("[plant.sensor]\nadc_bits = 12.5\n", "plant.sensor.adc_bits: expected an integer"),

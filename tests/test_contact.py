@@ -10,7 +10,7 @@ import pytest
 from plant.contact import ContactParams, contact_force, contact_params
 from plant.core import Plant
 from plant.ground_truth import ContactMonitor
-from plant.surface import cylinder, frame, wall
+from shared.surface import cylinder, frame, wall
 
 NO_BURRS = (np.empty(0), np.empty(0), 1e-3)
 
@@ -78,7 +78,7 @@ def test_contact_monitor_hysteresis_counts_only_real_departures():
 def test_plant_pressed_into_wall_reaches_static_equilibrium(cfg):
     cfg["plant"]["tool"]["running"] = False
     cfg["plant"]["surface_finish"]["burr_height_m"] = 0.0
-    from plant.arm import inverse_kinematics, jacobian
+    from shared.arm import inverse_kinematics, jacobian
 
     q0 = inverse_kinematics(np.array([0.513, 0.0]), 0.36, 0.30, "down")  # on the wall
     plant = Plant(cfg, 1, q0)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from plant.arm import jacobian
+from shared.arm import jacobian
 
 WALL = 0
 CYLINDER = 1
@@ -41,9 +41,15 @@ def cylinder(cx: float, cy: float, radius: float) -> Surface:
     return Surface(CYLINDER, 0.0, 0.0, cx, cy, radius)
 
 
+# Where "no workpiece" puts the wall: far beyond the arm's reach.
+_OUT_OF_REACH_M = 1.0e3
+
+
 def true_surface(cfg: dict) -> Surface:
     """The surface the plant's tip really meets (the wall at d - zeta)."""
     p = cfg["plant"]
+    if p["contact"]["surface"] == "none":
+        return wall(0.0, _OUT_OF_REACH_M)
     if p["contact"]["surface"] == "wall":
         w = p["wall"]
         return wall(w["alpha_rad"], w["d_believed_m"] - w["zeta_m"])
@@ -54,7 +60,7 @@ def true_surface(cfg: dict) -> Surface:
 def believed_surface(cfg: dict) -> Surface:
     """The surface the planner believes in (the wall at d)."""
     p = cfg["plant"]
-    if p["contact"]["surface"] == "wall":
+    if p["contact"]["surface"] != "cylinder":
         w = p["wall"]
         return wall(w["alpha_rad"], w["d_believed_m"])
     return true_surface(cfg)
@@ -78,27 +84,6 @@ def surface_frame(x: float, y: float, s: Surface) -> tuple:
     return s.radius - r, nx, ny, -ny, nx, s.radius * math.atan2(dy, dx)
 
 
-@njit(cache=True)
-def burr_offset(arc: float, positions: np.ndarray, heights: np.ndarray, width: float) -> float:
-    """How far the burrs stand out of the nominal surface at arc coordinate arc."""
-    h = 0.0
-    for i in range(positions.shape[0]):
-        u = (arc - positions[i]) / width
-        if -4.0 < u < 4.0:
-            h += heights[i] * math.exp(-u * u)
-    return h
-
-
-def burrs(cfg: dict, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
-    """Seeded burr positions (arc coordinate, centred on the task's contact zone) and heights."""
-    sf = cfg["plant"]["surface_finish"]
-    span, spacing = sf["burr_span_m"], sf["burr_spacing_m"]
-    count = int(round(span / spacing)) if sf["burr_height_m"] > 0 else 0
-    positions = np.sort(rng.uniform(-span / 2, span / 2, count))
-    heights = sf["burr_height_m"] * rng.uniform(0.5, 1.0, count)
-    return positions, heights, sf["burr_width_m"]
-
-
 def frame(p: np.ndarray, s: Surface) -> tuple[float, np.ndarray, np.ndarray]:
     """(phi, n, t) at point p, as arrays."""
     phi, nx, ny, tx, ty, _ = surface_frame(float(p[0]), float(p[1]), s)
@@ -113,3 +98,37 @@ def projections(
     v = jacobian(q, l1, l2).T @ n
     P = np.outer(v, v) / float(v @ v)
     return P, np.eye(2) - P
+
+
+class SurfaceCoords:
+    """Believed-surface coordinates: arc s along t and stand-off u along the outward n."""
+
+    def __init__(self, cfg: dict) -> None:
+        p = cfg["plant"]
+        self.kind = p["contact"]["surface"]
+        if self.kind == "cylinder":
+            self.c = np.array(p["cylinder"]["center_m"])
+            self.R = p["cylinder"]["radius_m"]
+        else:
+            w = p["wall"]
+            al, d = w["alpha_rad"], w["d_believed_m"]
+            self.n = -np.array([math.cos(al), math.sin(al)])
+            self.t = np.array([-math.sin(al), math.cos(al)])
+            self.p0 = d * math.cos(al) * np.array([math.cos(al), math.sin(al)])
+
+    def to_xy(self, s: np.ndarray, u: np.ndarray, sd: np.ndarray, ud: np.ndarray,
+              sdd: np.ndarray, udd: np.ndarray) -> tuple:
+        """Tip position, velocity, acceleration from (s, u) and their derivatives."""
+        if self.kind != "cylinder":
+            p = self.p0 + s[:, None] * self.t + u[:, None] * self.n
+            v = sd[:, None] * self.t + ud[:, None] * self.n
+            a = sdd[:, None] * self.t + udd[:, None] * self.n
+            return p, v, a
+        r, rd, rdd = self.R + u, ud, udd
+        ph, phd, phdd = s / self.R, sd / self.R, sdd / self.R
+        er = np.column_stack((np.cos(ph), np.sin(ph)))
+        et = np.column_stack((-np.sin(ph), np.cos(ph)))
+        p = self.c + r[:, None] * er
+        v = rd[:, None] * er + (r * phd)[:, None] * et
+        a = ((rdd - r * phd**2)[:, None] * er + (r * phdd + 2 * rd * phd)[:, None] * et)
+        return p, v, a

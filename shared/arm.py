@@ -1,4 +1,5 @@
-"""Rigid-body model of the planar two-link direct-drive arm (SPEC.md section 1).
+"""Rigid-body model of the planar two-link direct-drive arm (SPEC.md section 1), shared
+by the plant (its dynamics), the host (trajectory checks) and the servo (its laws).
 
 The scalar kernels return tuples so the integrator can call them in its inner loop without
 allocating; the array helpers wrap them for the controllers and the tests. One formula,
@@ -139,6 +140,14 @@ def inverse_kinematics(p: np.ndarray, l1: float, l2: float, elbow: str) -> np.nd
     q2 = math.atan2(s2, c2)
     q1 = math.atan2(y, x) - math.atan2(l2 * s2, l1 + l2 * c2)
     return np.array([q1, q2])
+
+
+def jacobian_dot_qd(q: np.ndarray, qd: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """dJ/dt qd, the velocity-product part of the tip's acceleration (a = J qdd + Jdot qd)."""
+    s1, c1 = math.sin(q[0]), math.cos(q[0])
+    s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
+    w1, w12 = qd[0] ** 2, (qd[0] + qd[1]) ** 2
+    return np.array([-l1 * c1 * w1 - l2 * c12 * w12, -l1 * s1 * w1 - l2 * s12 * w12])
 
 
 def kinetic_energy(q: np.ndarray, qd: np.ndarray, beta: np.ndarray) -> float:

@@ -1,0 +1,288 @@
+"""Off-line trajectory generation (SPEC.md section 3): the host computes the whole run's
+desired motion before anything starts and downloads it to the servo DPRAM as a table, one
+row per servo tick.
+
+Every segment is a quintic in time with position, velocity and acceleration matched at
+both ends, so the whole path is C^2. Contact tasks are planned in surface coordinates
+(arc s along the believed surface, stand-off u from it along the outward normal), so the
+tip arrives at A tangent to the surface with speed v_c and zero normal velocity, and a
+surface closer by zeta is met before A with a normal velocity that grows with zeta.
+
+Before a run the generator refuses a path that leaves the workspace, passes near the
+outstretched or folded singularity, exceeds a joint speed, or needs more than a motor's
+peak torque (with the desired contact force included on the contact segments).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.arm import (
+    coriolis_matrix,
+    inverse_kinematics,
+    jacobian,
+    jacobian_dot_qd,
+    mass_matrix,
+)
+from shared.surface import SurfaceCoords
+
+# Phases of the complete task, one per row of the table.
+FREE, APPROACH, CONTACT, LEAVE, RETURN = 0, 1, 2, 3, 4
+PHASE_NAMES = ("free", "approach", "contact", "leave", "return")
+
+
+class TrajectoryError(ValueError):
+    """A path the arm cannot follow, worded as one line."""
+
+
+@dataclass
+class Trajectory:
+    """The downloaded table: one row per servo tick k (time k * period)."""
+
+    period: float
+    q: np.ndarray  # (N, 2) desired joint angles
+    qd: np.ndarray
+    qdd: np.ndarray
+    p: np.ndarray  # (N, 2) desired tip position (planned on the believed surface)
+    v: np.ndarray
+    a: np.ndarray
+    phase: np.ndarray  # (N,) int8, FREE..RETURN
+    cycle: np.ndarray  # (N,) int32
+    contact_force: np.ndarray  # (N,) desired normal force, N (0 off the surface)
+    # (N, 6) surface coordinates s, sd, sdd, u, ud, udd of Cartesian contact-task segments
+    # (zeros on joint-space segments): what the servo's trajectory modification edits.
+    surf: np.ndarray
+
+    def __len__(self) -> int:
+        return self.q.shape[0]
+
+    @property
+    def duration(self) -> float:
+        return len(self) * self.period
+
+
+def quintic(tau: np.ndarray, T: float, x0: np.ndarray, v0: np.ndarray, a0: np.ndarray,
+            x1: np.ndarray, v1: np.ndarray, a1: np.ndarray) -> tuple:
+    """Position, velocity, acceleration of the quintic through the given end states,
+    evaluated at times tau in [0, T]. x* may be arrays (one column per coordinate)."""
+    x0, v0, a0, x1, v1, a1 = (np.atleast_1d(np.asarray(z, dtype=float)) for z in
+                              (x0, v0, a0, x1, v1, a1))
+    h = x1 - x0
+    c0, c1, c2 = x0, v0, a0 / 2.0
+    c3 = (20 * h - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T**2) / (2 * T**3)
+    c4 = (-30 * h + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T**2) / (2 * T**4)
+    c5 = (12 * h - 6 * (v1 + v0) * T - (a0 - a1) * T**2) / (2 * T**5)
+    t = np.asarray(tau, dtype=float)[:, None]
+    pos = c0 + c1 * t + c2 * t**2 + c3 * t**3 + c4 * t**4 + c5 * t**5
+    vel = c1 + 2 * c2 * t + 3 * c3 * t**2 + 4 * c4 * t**3 + 5 * c5 * t**4
+    acc = 2 * c2 + 6 * c3 * t + 12 * c4 * t**2 + 20 * c5 * t**3
+    return pos, vel, acc
+
+
+class _Builder:
+    """Accumulates segments sampled at the servo period, each starting where the last
+    ended (the sample times are global so segments join without a gap)."""
+
+    def __init__(self, cfg: dict) -> None:
+        a = cfg["plant"]["arm"]
+        self.l1, self.l2 = a["l1"], a["l2"]
+        self.period = cfg["servo"]["period_s"]
+        self.elbow = cfg["task"]["elbow"]
+        self.rows: list[tuple] = []
+        self.surf_rows: list[np.ndarray] = []
+        self.t_end = 0.0
+
+    def _times(self, T: float) -> np.ndarray:
+        k0 = int(round(self.t_end / self.period))
+        k1 = int(round((self.t_end + T) / self.period))
+        return np.arange(k0, k1) * self.period - self.t_end
+
+    def joint(self, q0: np.ndarray, q1: np.ndarray, T: float, phase: int, force: float = 0.0
+              ) -> None:
+        """Rest-to-rest quintic in joint space."""
+        tau = self._times(T)
+        self.surf_rows.append(np.zeros((tau.size, 6)))
+        z = np.zeros(2)
+        q, qd, qdd = quintic(tau, T, q0, z, z, q1, z, z)
+        p = np.array([self._fk(x) for x in q])
+        v = np.array([jacobian(x, self.l1, self.l2) @ y for x, y in zip(q, qd, strict=True)])
+        a = np.array([jacobian(x, self.l1, self.l2) @ z2 + jacobian_dot_qd(x, y, self.l1, self.l2)
+                      for x, y, z2 in zip(q, qd, qdd, strict=True)])
+        self._add(q, qd, qdd, p, v, a, phase, force, T)
+
+    def cartesian(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, phase: int, force: float,
+                  T: float) -> None:
+        """A Cartesian segment already sampled at this builder's times."""
+        q = np.empty_like(p)
+        qd = np.empty_like(p)
+        qdd = np.empty_like(p)
+        for i in range(p.shape[0]):
+            try:
+                q[i] = inverse_kinematics(p[i], self.l1, self.l2, self.elbow)
+            except ValueError as e:
+                raise TrajectoryError(f"trajectory leaves the workspace: {e}") from None
+            J = jacobian(q[i], self.l1, self.l2)
+            if abs(np.linalg.det(J)) < 1e-9:
+                raise TrajectoryError(f"trajectory passes through a singular point at "
+                                      f"({p[i, 0]:.3f}, {p[i, 1]:.3f}) m")
+            qd[i] = np.linalg.solve(J, v[i])
+            qdd[i] = np.linalg.solve(J, a[i] - jacobian_dot_qd(q[i], qd[i], self.l1, self.l2))
+        self._add(q, qd, qdd, p, v, a, phase, force, T)
+
+    def _fk(self, q: np.ndarray) -> np.ndarray:
+        return np.array([self.l1 * math.cos(q[0]) + self.l2 * math.cos(q[0] + q[1]),
+                         self.l1 * math.sin(q[0]) + self.l2 * math.sin(q[0] + q[1])])
+
+    def _add(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, p: np.ndarray, v: np.ndarray,
+             a: np.ndarray, phase: int, force: float, T: float) -> None:
+        self.rows.append((q, qd, qdd, p, v, a, phase, force))
+        self.t_end += T
+
+    def build(self, cycles: int) -> Trajectory:
+        parts = [np.concatenate([r[i] for r in self.rows]) for i in range(6)]
+        phase = np.concatenate([np.full(r[0].shape[0], r[6], np.int8) for r in self.rows])
+        force = np.concatenate([np.full(r[0].shape[0], r[7]) for r in self.rows])
+        n = phase.size
+        tile = [np.tile(x, (cycles, 1)) for x in parts]
+        surf = np.tile(np.concatenate(self.surf_rows), (cycles, 1))
+        return Trajectory(self.period, *tile, np.tile(phase, cycles),
+                          np.repeat(np.arange(cycles, dtype=np.int32), n), np.tile(force, cycles),
+                          surf)
+
+
+def _contact_task(cfg: dict) -> Trajectory:
+    """C -> D (joint) -> A (approach, tangent) -> B (along the surface) -> E (leave) -> C."""
+    task = cfg["task"]
+    b = _Builder(cfg)
+    sc = SurfaceCoords(cfg)
+    cyl = sc.kind == "cylinder"
+    g = task["cylinder"] if cyl else task["wall"]
+    speed = task["speed"]
+    v_c = g["speed_low_mps"] if speed == "low" else g["speed_high_mps"]
+    scale = 1.0 if speed == "low" else g["high_speed_time_scale"]
+    T_cd, T_da, T_ab, T_be, T_ec = (x * scale for x in g["segment_times_s"])
+    length = v_c * T_ab
+    s_a = g["contact_centre_m"] - length / 2 + (math.pi * sc.R if cyl else 0.0)
+    s_b = s_a + length
+    s_d, s_e = s_a - v_c * T_da / 2, s_b + v_c * T_be / 2
+    u_off = g["standoff_m"]
+    f_d = task["force_N"]
+
+    def seg(T: float, s0: float, v0: float, s1: float, v1: float, u0: float, u1: float,
+            phase: int, force: float) -> None:
+        tau = b._times(T)
+        s, sd, sdd = quintic(tau, T, s0, v0, 0.0, s1, v1, 0.0)
+        u, ud, udd = quintic(tau, T, u0, 0.0, 0.0, u1, 0.0, 0.0)
+        p, v, a = sc.to_xy(s[:, 0], u[:, 0], sd[:, 0], ud[:, 0], sdd[:, 0], udd[:, 0])
+        b.surf_rows.append(np.column_stack((s, sd, sdd, u, ud, udd)))
+        b.cartesian(p, v, a, phase, force, T)
+
+    def ik(s: float, u: float) -> np.ndarray:
+        p, _, _ = sc.to_xy(np.array([s]), np.array([u]), *(np.zeros(1),) * 4)
+        try:
+            return inverse_kinematics(p[0], b.l1, b.l2, b.elbow)
+        except ValueError as e:
+            raise TrajectoryError(f"trajectory leaves the workspace: {e}") from None
+
+    q_c = _home(cfg, b)
+    b.joint(q_c, ik(s_d, u_off), T_cd, FREE)
+    seg(T_da, s_d, 0.0, s_a, v_c, u_off, 0.0, APPROACH, 0.0)
+    # On A-B the plan presses the believed surface by preload_depth_m (reached over
+    # preload_s): at zeta = 0 the position loop then makes real contact, so the transition
+    # logic sees an impact; the tangential motion stays at v_c throughout.
+    depth, T_pre = g["preload_depth_m"], min(g["preload_s"] * scale, T_ab / 2)
+    s_pre = s_a + v_c * T_pre
+    seg(T_pre, s_a, v_c, s_pre, v_c, 0.0, -depth, CONTACT, f_d)
+    seg(T_ab - T_pre, s_pre, v_c, s_b, v_c, -depth, -depth, CONTACT, f_d)
+    seg(T_be, s_b, v_c, s_e, 0.0, -depth, u_off, LEAVE, 0.0)
+    b.joint(ik(s_e, u_off), q_c, T_ec, RETURN)
+    return b.build(task["cycles"])
+
+
+def _home(cfg: dict, b: _Builder) -> np.ndarray:
+    home = cfg["task"]["home_m"]
+    try:
+        return inverse_kinematics(np.array(home), b.l1, b.l2, b.elbow)
+    except ValueError as e:
+        raise TrajectoryError(f"task.home_m: {e}") from None
+
+
+def _free_motion_1(cfg: dict) -> Trajectory:
+    """Both joints from home to the target in 1 s, hold 1 s, back in 1 s."""
+    f = cfg["task"]["free1"]
+    b = _Builder(cfg)
+    q0, q1 = np.array(f["home_rad"]), np.array(f["target_rad"])
+    b.joint(q0, q1, f["move_s"], FREE)
+    b.joint(q1, q1, f["hold_s"], FREE)
+    b.joint(q1, q0, f["move_s"], FREE)
+    return b.build(cfg["task"]["cycles"])
+
+
+def _free_motion_2(cfg: dict) -> Trajectory:
+    """A circle in Cartesian space, its angle a rest-to-rest quintic (speed rises and falls)."""
+    f = cfg["task"]["free2"]
+    b = _Builder(cfg)
+    T = f["period_s"]
+    tau = b._times(T)
+    th, thd, thdd = (x[:, 0] for x in quintic(tau, T, 0.0, 0.0, 0.0, 2 * math.pi, 0.0, 0.0))
+    c, R = np.array(f["center_m"]), f["radius_m"]
+    er = np.column_stack((np.cos(th), np.sin(th)))
+    et = np.column_stack((-np.sin(th), np.cos(th)))
+    p = c + R * er
+    v = (R * thd)[:, None] * et
+    a = (R * thdd)[:, None] * et - (R * thd**2)[:, None] * er
+    b.surf_rows.append(np.zeros((tau.size, 6)))
+    b.cartesian(p, v, a, FREE, 0.0, T)
+    return b.build(cfg["task"]["cycles"])
+
+
+def generate(cfg: dict) -> Trajectory:
+    """The run's trajectory table, checked against the arm's limits."""
+    kind = cfg["task"]["kind"]
+    if kind == "free-motion-1":
+        traj = _free_motion_1(cfg)
+    elif kind == "free-motion-2":
+        traj = _free_motion_2(cfg)
+    else:
+        traj = _contact_task(cfg)
+    check(cfg, traj)
+    return traj
+
+
+def check(cfg: dict, traj: Trajectory) -> None:
+    """Refuse a table the arm cannot follow: singular, too fast or torque-infeasible."""
+    a, m = cfg["plant"]["arm"], cfg["plant"]["motor"]
+    beta = np.array([a["p1"], a["p2"], a["p3"]])
+    limit = np.array(m["torque_limit"]) * cfg["task"]["torque_margin"]
+    qd_max = 2 * math.pi * m["speed_limit_rev_s"]
+    min_sin = cfg["task"]["min_sin_q2"]
+    sc = SurfaceCoords(cfg) if cfg["plant"]["contact"]["surface"] != "none" else None
+    for k in range(len(traj)):
+        q, qd, qdd = traj.q[k], traj.qd[k], traj.qdd[k]
+        t = k * traj.period
+        if traj.phase[k] != FREE or cfg["task"]["kind"] == "free-motion-2":
+            if abs(math.sin(q[1])) < min_sin:
+                raise TrajectoryError(
+                    f"trajectory comes within sin(q2) = {abs(math.sin(q[1])):.3f} of a "
+                    f"singular point at t = {t:.3f} s (limit task.min_sin_q2 = {min_sin})")
+        if np.any(np.abs(qd) > qd_max):
+            raise TrajectoryError(f"trajectory exceeds the joint speed limit "
+                                  f"({qd_max:.1f} rad/s) at t = {t:.3f} s")
+        tau = mass_matrix(q, beta) @ qdd + coriolis_matrix(q, qd, beta) @ qd
+        if traj.contact_force[k] > 0 and sc is not None:
+            n = sc.n if sc.kind != "cylinder" else _radial(traj.p[k], sc.c)
+            tau = tau - jacobian(q, a["l1"], a["l2"]).T @ (traj.contact_force[k] * n)
+        over = np.abs(tau) > limit
+        if np.any(over):
+            j = int(np.argmax(over))
+            raise TrajectoryError(
+                f"trajectory needs {abs(tau[j]):.0f} N m at joint {j + 1} at t = {t:.3f} s, "
+                f"over its limit of {limit[j]:.0f} N m (task.torque_margin of the peak)")
+
+
+def _radial(p: np.ndarray, c: np.ndarray) -> np.ndarray:
+    d = p - c
+    return d / np.linalg.norm(d)

@@ -1,0 +1,41 @@
+"""Record layouts that cross a processor boundary. Each is a numpy structured dtype, so
+the same bytes serve a DPRAM ring slot, a batch in the inline scheduler and a log row.
+Every record carries the time its information was born (sample_ns) and the time it was
+published (publish_ns), so delays are measured, not inferred. Times are integer
+nanoseconds of rig time: exact, and identical in every clock mode."""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Force DSP -> host (the force DPRAM ring): one processed sample, or one block average.
+FORCE_RECORD = np.dtype([
+    ("sample_ns", np.int64),   # the newest sample the record contains
+    ("publish_ns", np.int64),  # when the DSP finished it
+    ("seq", np.int64),
+    ("wrench", np.float64, 6),  # tool frame: Fx, Fy, Fz N; Mx, My, Mz N m
+    ("count", np.int32),       # samples averaged into it
+    ("flags", np.uint32),
+])
+
+# Host -> servo (the force field register of the servo DPRAM).
+FORCE_FIELD = np.dtype([
+    ("sample_ns", np.int64),
+    ("write_ns", np.int64),
+    ("seq", np.int64),
+    ("force", np.float64, 3),  # tool frame Fx, Fy, Fz after the host's filter
+    ("window", np.int32),      # samples in the host filter's window (1 with no filter)
+    ("flags", np.uint32),
+])
+
+# Flags a sample can carry (force DSP's checks).
+FLAG_SATURATED = 1 << 0     # an ADC channel clipped
+FLAG_OVER_LIMIT = 1 << 1    # force above the sensor's safety limit
+FLAG_NOT_BIASED = 1 << 2    # bias not yet measured
+
+NS = 1_000_000_000
+
+
+def to_ns(seconds: float) -> int:
+    """Seconds to whole nanoseconds (rounded)."""
+    return int(round(seconds * NS))
