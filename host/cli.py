@@ -8,8 +8,9 @@ import json
 import math
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from shared.config import ConfigError, load_config
+from shared.config import CONFIG_DIR, ConfigError, load_config
 
 
 class UsageError(Exception):
@@ -65,7 +66,85 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the thesis's grid (impact.speeds_mps x angles_deg x elbows)")
     imp.add_argument("--json", action="store_true", help="print JSON instead of a table")
     _add_config_flags(imp)
+
+    run = sub.add_parser(
+        "run", help="one full rig run (the complete task by default)",
+        description="Run the rig once: write OUT/run.mcap and OUT/summary.json and print a "
+        "short table. With no flags: the straight wall, zeta = 5 mm, low speed, 45 N, mode 5, "
+        "transition control, one cycle. Layering: defaults < --experiment < --mode < "
+        "--config < the experiment flags < --set.")
+    run.add_argument("--experiment", metavar="NAME",
+                     help="a named experiment from config/experiments: "
+                     + ", ".join(experiments()))
+    run.add_argument("--mode", type=int, metavar="1-5", help="integration mode (config/modes)")
+    run.add_argument("--control", choices=("transition", "direct"),
+                     help="transition control or the direct-switch baseline")
+    run.add_argument("--clock", choices=("inline", "virtual", "wall"), default="inline",
+                     help="inline: all cores in one process (virtual and wall need the "
+                     "multi-process rig, not built yet)")
+    run.add_argument("--zeta", type=_bounded_float("--zeta", 0.0, 0.05, lo_open=False),
+                     metavar="METRES", help="wall location uncertainty (the true wall is this "
+                     "much closer), 0..0.05 m")
+    run.add_argument("--speed", choices=("low", "high"), help="task speed (0.068 / 0.14 m/s)")
+    run.add_argument("--force", type=_bounded_float("--force", 0.0, 150.0, lo_open=False),
+                     metavar="NEWTONS", help="desired normal force, 0..150 N")
+    run.add_argument("--force-rate", type=_bounded_float("--force-rate", 1.0, 20000.0),
+                     metavar="HZ", help="force DSP sampling rate (modes 2-5)")
+    run.add_argument("--cycles", type=_positive_int("--cycles"), metavar="N",
+                     help="task cycles")
+    run.add_argument("--seed", type=_positive_int("--seed", allow_zero=True), metavar="N",
+                     help="noise and burr seed")
+    run.add_argument("--out", default="runs/latest", metavar="DIR",
+                     help="output folder (default runs/latest)")
+    run.add_argument("--json", action="store_true", help="print summary.json on stdout")
+    _add_config_flags(run)
     return parser
+
+
+def experiments() -> list[str]:
+    """Names of the experiments in config/experiments."""
+    return sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.toml"))
+
+
+def _positive_int(name: str, allow_zero: bool = False):  # noqa: ANN202
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}"
+                                             ) from None
+        if v < 0 or (v == 0 and not allow_zero):
+            raise argparse.ArgumentTypeError(f"{name} must be {'>= 0' if allow_zero else '> 0'}"
+                                             f", got {text}")
+        return v
+
+    return parse
+
+
+def run_config(args: argparse.Namespace) -> dict:
+    """The layered config of a `rig run` (also used by the benches)."""
+    files: list[Path] = []
+    if args.experiment is not None:
+        path = CONFIG_DIR / "experiments" / f"{args.experiment}.toml"
+        if not path.exists():
+            raise UsageError(f"rig run: unknown experiment {args.experiment!r}; valid: "
+                             f"{', '.join(experiments())}")
+        files.append(path)
+    if args.mode is not None:
+        if not 1 <= args.mode <= 5:
+            raise UsageError(f"rig run: unknown mode {args.mode}; valid: 1, 2, 3, 4, 5")
+        files.append(CONFIG_DIR / "modes" / f"mode{args.mode}.toml")
+    files.extend(Path(f) for f in args.config)
+    sets = []
+    flag_keys = (("control", "servo.control", True), ("zeta", "plant.wall.zeta_m", False),
+                 ("speed", "task.speed", True), ("force", "task.force_N", False),
+                 ("force_rate", "force_dsp.rate_hz", False), ("cycles", "task.cycles", False),
+                 ("seed", "run.seed", False), ("clock", "run.clock", True))
+    for attr, key, quoted in flag_keys:
+        v = getattr(args, attr)
+        if v is not None:
+            sets.append(f'{key}="{v}"' if quoted else f"{key}={v!r}")
+    return load_config(files, sets + list(args.overrides))
 
 
 _COLUMNS = (
@@ -113,7 +192,63 @@ def _cmd_impact(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"impact": _cmd_impact}
+_RUN_ROWS = (
+    ("first_contact_s", "first contact", "{:.4f} s"), ("switch_s", "switch", "{:.4f} s"),
+    ("switching_delay_s", "switching delay", "{:.4f} s"),
+    ("peak_normal_force_N", "peak normal force", "{:.1f} N"), ("rebounds", "rebounds", "{}"),
+    ("force_rise_time_s", "force rise time", "{:.3f} s"),
+    ("force_overshoot_pct", "force overshoot", "{:.1f} %"),
+    ("force_error_rms_N", "force error RMS", "{:.2f} N"),
+    ("noise_30_40Hz_N", "30-40 Hz noise", "{:.3f} N"),
+    ("realtime_factor", "realtime factor", "{:.1f}x"),
+)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from host.inline import run_inline
+    from host.summary import summarize
+    from host.trajectory import TrajectoryError
+
+    cfg = run_config(args)
+    if cfg["run"]["clock"] != "inline":
+        raise UsageError(f"rig run: --clock {cfg['run']['clock']} needs the multi-process rig, "
+                         "which is not built yet; use --clock inline")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from tqdm import tqdm
+
+    with tqdm(total=None, desc="rig", unit="tick", file=sys.stderr, disable=None,
+              leave=False) as bar:
+        def progress(k: int, n: int) -> None:
+            if bar.total is None:
+                bar.total = n
+            if k % 25 == 0 or k == n:
+                bar.update(k - bar.n)
+
+        try:
+            messages, facts = run_inline(cfg, out, progress)
+        except TrajectoryError as e:
+            raise UsageError(f"rig run: {e}") from None
+    summary = summarize(cfg, messages, facts)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+        return 0
+    d = summary["sample_delay_s"]
+    print(f"{summary['experiment']}: mode {summary['mode']}, {summary['control']} control, "
+          f"zeta {summary['zeta_m'] * 1e3:.1f} mm, {summary['clock']} clock, "
+          f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.2f} s")
+    for key, label, fmt in _RUN_ROWS:
+        v = summary[key]
+        print(f"  {label:<18} {'-' if v is None else fmt.format(v)}")
+    if d:
+        print(f"  {'sample delay':<18} {d['min'] * 1e3:.2f} / {d['p50'] * 1e3:.2f} / "
+              f"{d['max'] * 1e3:.2f} ms (min / p50 / max)")
+    print(f"  log: {out / 'run.mcap'}, summary: {out / 'summary.json'}")
+    return 0
+
+
+_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -123,7 +123,7 @@ def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndar
 
 class AnalogFrontEnd:
     """The six bridge signals as continuous voltages the force DSP can sample at any time
-    within the span the plant has integrated (the last chunk and the instant before it)."""
+    within the recent span the plant has integrated (the last two servo periods)."""
 
     def __init__(self, cfg: dict, seed: int) -> None:
         s = cfg["plant"]["sensor"]
@@ -137,6 +137,8 @@ class AnalogFrontEnd:
         self._primed = False
         self._t = np.empty(0)
         self._v = np.empty((0, N_GAUGES))
+        # How much signal history sample() can reach back into: two servo periods.
+        self._keep = max(4, int(round(2 * cfg["servo"]["period_s"] / self.params.step)) + 2)
 
     def process(self, records: np.ndarray) -> np.ndarray:
         """Filter one chunk of plant records into bridge voltages (n, 6) and keep them
@@ -145,11 +147,9 @@ class AnalogFrontEnd:
         analog_chunk(records, self.params, self.gauge_of_wrench, self.bias, self.drift,
                      self.lp, self._state, self._primed, out)
         self._primed = True
-        if self._t.size:  # keep the previous chunk's last instant to interpolate across
-            self._t = np.concatenate((self._t[-1:], records[:, T]))
-            self._v = np.concatenate((self._v[-1:], out))
-        else:
-            self._t, self._v = records[:, T].copy(), out
+        # Keep the recent past so the DSP can sample anywhere in the last keep_s.
+        self._t = np.concatenate((self._t, records[:, T]))[-self._keep:]
+        self._v = np.concatenate((self._v, out))[-self._keep:]
         return out
 
     def span(self) -> tuple[float, float]:
@@ -158,20 +158,28 @@ class AnalogFrontEnd:
 
     def sample(self, t: float) -> np.ndarray:
         """Bridge voltages at time t (linear interpolation between plant steps)."""
+        return self.sample_many(np.array([t]))[0]
+
+    def sample_many(self, times: np.ndarray) -> np.ndarray:
+        """Bridge voltages (n, 6) at the given times (s)."""
         ts = self._t
-        if ts.size == 0 or t < ts[0] - 1e-12 or t > ts[-1] + 1e-12:
-            raise ValueError(f"sensor sampled at {t:.6f} s outside the integrated span")
-        i = int(np.searchsorted(ts, t))
-        if i <= 0:
-            return self._v[0].copy()
-        if i >= ts.size:
-            return self._v[-1].copy()
-        a = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+        if times.size == 0:
+            return np.empty((0, N_GAUGES))
+        if ts.size == 0 or times.min() < ts[0] - 1e-12 or times.max() > ts[-1] + 1e-12:
+            raise ValueError(f"sensor sampled at {times.min():.6f}..{times.max():.6f} s "
+                             f"outside the integrated span")
+        i = np.clip(np.searchsorted(ts, times), 1, ts.size - 1)
+        a = np.clip((times - ts[i - 1]) / (ts[i] - ts[i - 1]), 0.0, 1.0)[:, None]
         return (1.0 - a) * self._v[i - 1] + a * self._v[i]
 
     def temperature(self, t: float) -> float:
         """The sensor's temperature channel at time t, degC."""
         return temperature(t, self.params)
+
+    def temperature_many(self, times: np.ndarray) -> np.ndarray:
+        """The temperature channel at the given times, degC."""
+        p = self.params
+        return p.ambient + p.warmup_rise * (1.0 - np.exp(-times / p.warmup_tau))
 
 
 class Adc:
@@ -194,6 +202,12 @@ class Adc:
         raw = np.rint(np.asarray(volts) / self.lsb)
         counts = np.clip(raw, self.lo, self.hi).astype(np.int32)
         return counts, bool(np.any((raw < self.lo) | (raw > self.hi)))
+
+    def convert_many(self, volts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(counts, saturated per row) for rows of channel voltages."""
+        raw = np.rint(np.asarray(volts) / self.lsb)
+        counts = np.clip(raw, self.lo, self.hi).astype(np.int32)
+        return counts, np.any((raw < self.lo) | (raw > self.hi), axis=1)
 
     def volts(self, counts: np.ndarray) -> np.ndarray:
         """The voltage a code stands for."""

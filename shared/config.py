@@ -120,11 +120,13 @@ _RANGES: dict[str, tuple[float | None, float | None, bool]] = {
 
 _CHOICES: dict[str, frozenset[str]] = {
     "plant.contact.surface": frozenset({"wall", "cylinder", "none"}),
+    "run.clock": frozenset({"virtual", "wall", "inline"}),
     "task.kind": frozenset({"wall", "cylinder", "free-motion-1", "free-motion-2"}),
     "task.speed": frozenset({"low", "high"}),
     "task.elbow": frozenset({"up", "down"}),
     "servo.control": frozenset({"transition", "direct"}),
     "servo.motion_law": frozenset({"adaptive", "computed-torque"}),
+    "servo.tangential_model": frozenset({"against", "along"}),
     "force_dsp.filter": frozenset({"none", "block"}),
     "host.filter": frozenset({"none", "sliding", "variable"}),
     "impact.elbows": frozenset({"up", "down"}),

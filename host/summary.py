@@ -1,0 +1,180 @@
+"""summary.json: the run's measurements (DESIGN.md's contract), computed from its
+telemetry, so the same function serves an inline run, a multi-process run and a run read
+back from its MCAP. SI units: seconds, newtons, metres.
+
+Definitions that are ours (docs/metrics.md says why):
+- rebounds: true contact losses (plant, with hysteresis) after a cycle's first touch and
+  before its planned lift-off at B;
+- constrained phase: the ticks the servo ran the constrained law;
+- force rise time: from the true normal force first reaching 10 % of f_nd after the first
+  touch to first reaching 90 %; overshoot: the peak over the first contact segment above
+  f_nd, in percent;
+- noise_30_40Hz_N: RMS of the 30-40 Hz band of the normal force the servo read, once per
+  tick, over steady contact (constrained law, from 0.5 s after it started to its end).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from servo_dsp.supervisor import CONSTRAINED, TRANSITION
+from shared.arm import forward_kinematics
+from shared.surface import SurfaceCoords
+
+LEAVE = 3
+
+
+def concat(messages: dict, topic: str) -> dict[str, np.ndarray]:
+    """One topic's batched messages joined field by field."""
+    msgs = [m for _, m in messages.get(topic, [])]
+    if not msgs:
+        return {}
+    keys = msgs[0].keys()
+    return {k: np.concatenate([np.atleast_1d(np.asarray(m[k])) for m in msgs]) for k in keys}
+
+
+def _stats(x: np.ndarray) -> dict | None:
+    if x.size == 0:
+        return None
+    return {"min": float(np.min(x)), "p50": float(np.median(x)), "max": float(np.max(x))}
+
+
+def filter_delay_s(cfg: dict) -> float:
+    """Group delay of the filter this mode runs: (n - 1)/2 sample periods of a length-n
+    average (mode 5 at its full window); 0 with no filter."""
+    rate = cfg["force_dsp"]["rate_hz"]
+    if cfg["force_dsp"]["sync_with_servo"]:
+        rate = 1.0 / cfg["servo"]["period_s"]
+    n = 1
+    if cfg["force_dsp"]["filter"] == "block":
+        n = cfg["force_dsp"]["block_length"]
+    elif cfg["host"]["filter"] in ("sliding", "variable"):
+        n = cfg["host"]["filter_length"]
+    return (n - 1) / 2.0 / rate
+
+
+def band_rms(x: np.ndarray, rate: float, lo: float, hi: float) -> float:
+    """RMS of x's content between lo and hi Hz (mean removed, periodogram)."""
+    if x.size < 8:
+        return float("nan")
+    x = x - np.mean(x)
+    spec = np.fft.rfft(x)
+    f = np.fft.rfftfreq(x.size, 1.0 / rate)
+    band = (f >= lo) & (f <= hi)
+    power = 2.0 * np.sum(np.abs(spec[band]) ** 2) / x.size**2
+    return float(math.sqrt(power))
+
+
+def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
+    """The summary.json object."""
+    tick = concat(messages, "/servo/tick")
+    truth = concat(messages, "/plant/truth")
+    events = [m for _, m in messages.get("/plant/events", [])]
+    T = cfg["servo"]["period_s"]
+    f_nd = cfg["task"]["force_N"]
+    a = cfg["plant"]["arm"]
+    l1, l2 = a["l1"], a["l2"]
+
+    touches = [e["t_ns"] for e in events if e["kind"] == "touch"]
+    losses = [e["t_ns"] for e in events if e["kind"] == "loss"]
+    first_contact = touches[0] * 1e-9 if touches else None
+
+    law = tick["law"]
+    out_s = tick["out_ns"] * 1e-9
+    trans = np.flatnonzero(law == TRANSITION)
+    switch_s = float(out_s[trans[0]]) if trans.size else None
+    valid = tick["sample_ns"] >= 0
+    sample_delay = (tick["out_ns"][valid] - tick["sample_ns"][valid]) * 1e-9
+
+    # rebounds: losses before each cycle's planned lift-off
+    phase, cycle = tick["phase"], tick["cycle"]
+    rebounds = 0
+    for c in np.unique(cycle):
+        rows = np.flatnonzero(cycle == c)
+        leave = rows[phase[rows] == LEAVE]
+        t0 = tick["t_ns"][rows[0]]
+        t_leave = tick["t_ns"][leave[0]] if leave.size else tick["t_ns"][rows[-1]] + 1
+        rebounds += sum(1 for t in losses if t0 <= t < t_leave)
+
+    # force transient on the true normal force
+    t_truth = truth["t_ns"] * 1e-9 if truth else np.zeros(0)
+    fn_true = truth["f_n"].astype(float) if truth else np.zeros(0)
+    peak = float(np.max(fn_true)) if fn_true.size else 0.0
+    rise = overshoot = None
+    contact_rows = np.flatnonzero(phase == 2)
+    if first_contact is not None and f_nd > 0 and contact_rows.size:
+        seg_end = tick["t_ns"][contact_rows[np.argmax(np.diff(np.r_[contact_rows, -9]) != 1)]]
+        sel = (t_truth >= first_contact) & (t_truth <= seg_end * 1e-9 + T)
+        ts, fs = t_truth[sel], fn_true[sel]
+        i10 = np.flatnonzero(fs >= 0.1 * f_nd)
+        i90 = np.flatnonzero(fs >= 0.9 * f_nd)
+        if i10.size and i90.size:
+            rise = float(ts[i90[0]] - ts[i10[0]])
+        if fs.size:
+            overshoot = float(100.0 * (np.max(fs) - f_nd) / f_nd)
+
+    # constrained-phase errors (true force at the tick times)
+    cons = np.flatnonzero(law == CONSTRAINED)
+    force_l2 = force_rms = n_rms = t_rms = None
+    noise = None
+    if cons.size and truth:
+        idx = np.clip(np.searchsorted(truth["t_ns"], tick["t_ns"][cons]), 0, truth["t_ns"].size - 1)
+        e = fn_true[idx] - tick["f_nd"][cons]
+        force_l2 = float(math.sqrt(np.sum(e**2) * T))
+        force_rms = float(math.sqrt(np.mean(e**2)))
+        coords = SurfaceCoords(cfg) if cfg["plant"]["contact"]["surface"] != "none" else None
+        en, et = [], []
+        for i in cons:
+            q = np.array([tick["q1"][i], tick["q2"][i]])
+            qdes = np.array([tick["q1_d"][i], tick["q2_d"][i]])
+            dp = forward_kinematics(q, l1, l2) - forward_kinematics(qdes, l1, l2)
+            if coords is not None and coords.kind == "cylinder":
+                r = forward_kinematics(q, l1, l2) - coords.c
+                n = r / np.linalg.norm(r)
+                t = np.array([-n[1], n[0]])
+            elif coords is not None:
+                n, t = coords.n, coords.t
+            else:
+                continue
+            en.append(n @ dp)
+            et.append(t @ dp)
+        n_rms = float(math.sqrt(np.mean(np.square(en)))) if en else None
+        t_rms = float(math.sqrt(np.mean(np.square(et)))) if et else None
+        steady = cons[tick["t_ns"][cons] >= tick["t_ns"][cons[0]] + 0.5e9]
+        # only the first contiguous run of constrained ticks after the settle time
+        if steady.size:
+            run_end = np.flatnonzero(np.diff(steady) != 1)
+            steady = steady[: run_end[0] + 1] if run_end.size else steady
+            noise = band_rms(tick["f_n"][steady], 1.0 / T, 30.0, 40.0)
+
+    tool = cfg["plant"]["tool"]
+    xi_true = {0: tool["friction_coefficient"], 1: tool["grinding_coefficient_mode1"],
+               2: tool["grinding_coefficient_mode2"]}[tool["finishing_mode"]]
+    sim, wall = facts["sim_time_s"], facts["wall_time_s"]
+    faults = sorted({int(x) for x in tick["fault"] if x})
+    return {
+        "experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
+        "control": cfg["servo"]["control"], "clock": cfg["run"]["clock"],
+        "zeta_m": cfg["plant"]["wall"]["zeta_m"], "seed": cfg["run"]["seed"],
+        "sim_time_s": sim, "wall_time_s": wall,
+        "realtime_factor": sim / wall if wall > 0 else None,
+        "first_contact_s": first_contact, "switch_s": switch_s,
+        "switching_delay_s": (switch_s - first_contact
+                              if switch_s is not None and first_contact is not None else None),
+        "sample_delay_s": _stats(sample_delay),
+        "filter_delay_s": filter_delay_s(cfg),
+        "peak_normal_force_N": peak, "rebounds": rebounds,
+        "force_rise_time_s": rise, "force_overshoot_pct": overshoot,
+        "force_error_l2": force_l2, "force_error_rms_N": force_rms,
+        "normal_error_rms_m": n_rms, "tangential_error_rms_m": t_rms,
+        "xi_true": xi_true, "xi_hat_final": float(tick["xi_hat"][-1]),
+        "beta_hat_final": [float(tick[f"beta{i}"][-1]) for i in (1, 2, 3)],
+        "noise_30_40Hz_N": noise,
+        "deadline_misses": {}, "lost_records": 0,
+        "faults": [{"code": f} for f in faults],
+        "impacts_detected": facts.get("impacts", 0),
+        "torque_saturated_steps": facts.get("saturated_steps", 0),
+        "touches": len(touches),
+    }

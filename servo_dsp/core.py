@@ -1,0 +1,130 @@
+"""The servo DSP's program, once per tick T_s: read the force field and the resolvers at
+the start of the tick, decide the law, compute the torque; the torque leaves dt later
+(the caller applies it). Safety: joint limit switches, the emergency stop and non-finite
+values trip a safe stop (zero torque from then on)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from servo_dsp.geometry import ServoSurface
+from servo_dsp.laws import Gains, hybrid_law, motion_law, transition_law
+from servo_dsp.modification import Modifier
+from servo_dsp.supervisor import MOTION, STOPPED, TRANSITION, Supervisor
+from shared.records import to_ns
+
+FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
+FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value")
+
+
+@dataclass
+class TickInput:
+    """What the servo reads at the start of tick k."""
+
+    k: int
+    q: np.ndarray          # resolver angles (quantised)
+    qd: np.ndarray         # resolver-to-digital velocity
+    force: np.ndarray      # force field, tool frame (Fx, Fy, Fz)
+    force_sample_ns: int   # sample time of the newest sample behind the field (-1: none yet)
+    force_window: int
+    estop: bool = False
+
+
+class ServoCore:
+    """Laws + supervisor + trajectory modification + adaptation state."""
+
+    def __init__(self, cfg: dict, table: dict) -> None:
+        s = cfg["servo"]
+        a = cfg["plant"]["arm"]
+        self.l1, self.l2 = a["l1"], a["l2"]
+        self.period = s["period_s"]
+        self.dt_ns = to_ns(s["compute_time_s"])
+        self.period_ns = to_ns(self.period)
+        self.gains = Gains.from_config(cfg)
+        self.adaptive = s["motion_law"] == "adaptive"
+        self.adapt_xi = s["adapt_xi"]
+        self.table = table
+        self.surface = ServoSurface(cfg)
+        self.modifier = Modifier(table, self.surface, cfg["task"]["elbow"])
+        self.supervisor = Supervisor(cfg)
+        self.beta_hat = np.array(s["beta0"], dtype=float)
+        self.xi_hat = s["xi0"]
+        self.e_vfn = 0.0
+        self.sigma_mode = 1.0 if s["tangential_model"] == "along" else -1.0
+        self.limits = np.array(s["joint_limits_rad"])
+        self.fault = FAULT_NONE
+        self.impacts = 0
+
+    def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
+        """(torque, telemetry) for tick inp.k; the torque takes effect at t_k + dt."""
+        n_rows = self.table["phase"].size
+        k = min(inp.k, n_rows - 1)
+        phase = int(self.table["phase"][k])
+        cycle = int(self.table["cycle"][k])
+        q, qd = inp.q, inp.qd
+        n = self.surface.normal(q)
+        c, s = math.cos(q[0] + q[1]), math.sin(q[0] + q[1])
+        fw = np.array([c * inp.force[0] - s * inp.force[1], s * inp.force[0] + c * inp.force[1]])
+        f_n = float(n @ fw)
+        f_t = float(self.surface.tangent(q) @ fw)
+        if cycle != self.supervisor.cycle:
+            self.modifier.reset()
+            self.e_vfn = 0.0
+        self._check_safety(q, qd, inp)
+        law = STOPPED
+        tau = np.zeros(2)
+        ev = np.zeros(2)
+        d = self.modifier.desired(k)
+        if self.fault == FAULT_NONE:
+            dec = self.supervisor.step(phase, cycle, f_n)
+            law = dec.law
+            if dec.impact:
+                self.impacts += 1
+                self.modifier.activate(q)
+            d = self.modifier.desired(k)
+            g = self.gains
+            if law == MOTION:
+                tau, ev, dbeta = motion_law(q, qd, d, self.beta_hat, g)
+                if self.adaptive:
+                    self.beta_hat = self.beta_hat + self.period * dbeta
+                self.e_vfn = 0.0
+            elif law == TRANSITION:
+                tau, ev = transition_law(q, qd, d, self.beta_hat, g, self.surface.normal,
+                                         self.l1, self.l2)
+            else:
+                f_nd = float(self.table["contact_force"][k])
+                travel = float(np.sign(self.table["surf"][k, 1])) or 1.0
+                sigma = self.sigma_mode * travel
+                out = hybrid_law(q, qd, d, self.beta_hat, g, self.surface.normal,
+                                 self.surface.tangent, self.l1, self.l2, f_n, f_nd,
+                                 self.e_vfn, self.xi_hat, sigma)
+                tau, ev = out.tau, out.ev
+                self.e_vfn += self.period * out.e_fn
+                if self.adapt_xi:
+                    self.xi_hat += self.period * out.dxi
+            if not np.all(np.isfinite(tau)):
+                self.fault = FAULT_NONFINITE
+                law, tau = STOPPED, np.zeros(2)
+        return tau, {
+            "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
+            "phase": phase, "cycle": cycle, "q": q, "qd": qd, "q_d": d.q, "qd_d": d.qd,
+            "ev": ev, "tau": tau, "f_n": f_n, "f_t": f_t, "sample_ns": inp.force_sample_ns,
+            "window": inp.force_window, "beta_hat": self.beta_hat.copy(),
+            "xi_hat": self.xi_hat, "e_vfn": self.e_vfn, "fault": self.fault,
+        }
+
+    def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
+        if self.fault != FAULT_NONE:
+            return
+        if inp.estop:
+            self.fault = FAULT_ESTOP
+        elif not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+                  and np.all(np.isfinite(inp.force))):
+            self.fault = FAULT_NONFINITE
+        elif np.any(q < self.limits[:, 0]) or np.any(q > self.limits[:, 1]):
+            self.fault = FAULT_JOINT_LIMIT
+
+

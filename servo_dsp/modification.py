@@ -1,0 +1,102 @@
+"""Trajectory modification at the first impact (SPEC.md section 2, law 2): the actual
+surface location, taken from the tip's position when the impact is detected, replaces the
+believed one; from then on the desired normal velocity is zero and the tangential part of
+the plan is kept.
+
+In the plan's surface coordinates (arc s, stand-off u along the outward normal), with
+delta the stand-off of the tip from the believed surface at the impact:
+- approach and contact rows: u' = delta, with zero normal velocity and acceleration;
+- leave rows: the planned lift-off shifted by the same amount, u' = delta + u - u_B;
+- return rows: the joint-space return plus a joint offset that fades out with a quintic,
+  so the arm comes home to C exactly and the path stays C^2.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from servo_dsp.geometry import ServoSurface, smoothstep5
+from servo_dsp.laws import Desired
+from shared.arm import inverse_kinematics, jacobian, jacobian_dot_qd
+
+APPROACH, CONTACT, LEAVE, RETURN = 1, 2, 3, 4
+
+
+class Modifier:
+    """Holds the plan and, once an impact has located the surface, rewrites its rows."""
+
+    def __init__(self, table: dict, surface: ServoSurface, elbow: str) -> None:
+        self.table = table
+        self.surface = surface
+        self.elbow = elbow
+        self.active = False
+        phase = table["phase"]
+        # Start and length of every run of RETURN rows, and the u at the start of LEAVE.
+        self._return_runs: dict[int, tuple[int, int]] = {}
+        self._u_leave: dict[int, float] = {}
+        k = 0
+        n = phase.size
+        while k < n:
+            j = k
+            while j < n and phase[j] == phase[k]:
+                j += 1
+            if phase[k] == RETURN:
+                for i in range(k, j):
+                    self._return_runs[i] = (k, j - k)
+            if phase[k] == LEAVE:
+                for i in range(k, j):
+                    self._u_leave[i] = float(table["surf"][k, 3])
+            k = j
+        self._dq: np.ndarray | None = None
+
+    def activate(self, q: np.ndarray) -> None:
+        """The first impact of this cycle, with the arm at q."""
+        self.surface.locate(q)
+        self.active = True
+        self._dq = None
+
+    def reset(self) -> None:
+        """A new cycle plans against the believed surface again."""
+        self.active = False
+        self.surface.delta = 0.0
+        self._dq = None
+
+    def desired(self, k: int) -> Desired:
+        """Row k of the plan, modified if an impact has located the surface."""
+        t = self.table
+        plan = Desired(t["q"][k], t["qd"][k], t["qdd"][k])
+        if not self.active:
+            return plan
+        phase = int(t["phase"][k])
+        s, sd, sdd, u, ud, udd = t["surf"][k]
+        delta = self.surface.delta
+        if phase in (APPROACH, CONTACT):
+            return self._cartesian(s, delta, sd, 0.0, sdd, 0.0)
+        if phase == LEAVE:
+            return self._cartesian(s, delta + u - self._u_leave[k], sd, ud, sdd, udd)
+        if phase == RETURN:
+            start, length = self._return_runs[k]
+            if self._dq is None:
+                q_end_leave = self.desired_at_leave_end(start - 1)
+                self._dq = q_end_leave - t["q"][start]
+            x, xd, xdd = smoothstep5((k - start) / length)
+            T = length * t["period"]
+            w, wd, wdd = 1.0 - x, -xd / T, -xdd / T**2
+            return Desired(plan.q + w * self._dq, plan.qd + wd * self._dq,
+                           plan.qdd + wdd * self._dq)
+        return plan
+
+    def desired_at_leave_end(self, k: int) -> np.ndarray:
+        t = self.table
+        s, sd, sdd, u, ud, udd = t["surf"][k]
+        return self._cartesian(s, self.surface.delta + u - self._u_leave[k], sd, ud, sdd, udd).q
+
+    def _cartesian(self, s: float, u: float, sd: float, ud: float, sdd: float, udd: float
+                   ) -> Desired:
+        sf = self.surface
+        p, v, a = sf.to_xy(s, u, sd, ud, sdd, udd)
+        q = inverse_kinematics(p, sf.l1, sf.l2, self.elbow)
+        J = jacobian(q, sf.l1, sf.l2)
+        qd = np.linalg.solve(J, v)
+        qdd = np.linalg.solve(J, a - jacobian_dot_qd(q, qd, sf.l1, sf.l2))
+        return Desired(q, qd, qdd)

@@ -1,0 +1,78 @@
+"""The MCAP recorder: every telemetry channel into one file that opens in Foxglove and
+reads back with the mcap Python reader (CRCs validated). Messages are JSON (orjson, which
+serialises numpy arrays directly: the stdlib encoder was 18x slower on the plant's
+20 kHz stream), chunks are zstd-compressed. Log and publish times are rig time, so a
+virtual run and an inline run of the same config write identical messages."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import orjson
+from mcap.writer import CompressionType, Writer
+
+from shared.telemetry import CHANNELS
+
+_OPTS = orjson.OPT_SERIALIZE_NUMPY
+
+
+def _default(obj: object) -> object:
+    """Strided numpy views (record fields) are copied to contiguous arrays."""
+    if isinstance(obj, np.ndarray):
+        return np.ascontiguousarray(obj)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot log a {type(obj).__name__}")
+
+
+class Recorder:
+    """Open with a path, write(topic, time_ns, message), close() (also on error)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._f = self.path.open("wb")
+        self._w = Writer(self._f, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library="dpram-rig")
+        self._ids: dict[str, int] = {}
+        self._seq: dict[str, int] = {}
+        for ch in CHANNELS:
+            sid = self._w.register_schema(name=ch.topic, encoding="jsonschema",
+                                          data=json.dumps(ch.schema()).encode())
+            self._ids[ch.topic] = self._w.register_channel(topic=ch.topic,
+                                                           message_encoding="json",
+                                                           schema_id=sid)
+            self._seq[ch.topic] = 0
+        self.closed = False
+
+    def write(self, topic: str, time_ns: int, message: dict) -> None:
+        self._w.add_message(channel_id=self._ids[topic], log_time=int(time_ns),
+                            publish_time=int(time_ns), sequence=self._seq[topic],
+                            data=orjson.dumps(message, default=_default, option=_OPTS))
+        self._seq[topic] += 1
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self._w.finish()
+            self._f.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
+    """All messages of a run's MCAP by topic, CRCs validated: {topic: [(log_time, msg)]}."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[tuple[int, dict]]] = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time,
+                                                      orjson.loads(message.data)))
+    return out
