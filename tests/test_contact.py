@@ -78,6 +78,7 @@ def test_contact_monitor_hysteresis_counts_only_real_departures():
 def test_plant_pressed_into_wall_reaches_static_equilibrium(cfg):
     cfg["plant"]["tool"]["running"] = False
     cfg["plant"]["surface_finish"]["burr_height_m"] = 0.0
+    cfg["plant"]["wall"]["zeta_m"] = 0.0
     from shared.arm import inverse_kinematics, jacobian
 
     q0 = inverse_kinematics(np.array([0.513, 0.0]), 0.36, 0.30, "down")  # on the wall
