@@ -189,7 +189,8 @@ def _contact_task(cfg: dict) -> Trajectory:
 
     q_c = _home(cfg, b)
     b.joint(q_c, ik(s_d, u_off), T_cd, FREE)
-    seg(T_da, s_d, 0.0, s_a, v_c, u_off, 0.0, APPROACH, 0.0)
+    # The approach carries f_d too: a surface met early (zeta > 0) is pressed with it.
+    seg(T_da, s_d, 0.0, s_a, v_c, u_off, 0.0, APPROACH, f_d)
     # On A-B the plan presses the believed surface by preload_depth_m (reached over
     # preload_s): at zeta = 0 the position loop then makes real contact, so the transition
     # logic sees an impact; the tangential motion stays at v_c throughout.

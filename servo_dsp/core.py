@@ -48,7 +48,8 @@ class ServoCore:
         self.adapt_xi = s["adapt_xi"]
         self.table = table
         self.surface = ServoSurface(cfg)
-        self.modifier = Modifier(table, self.surface, cfg["task"]["elbow"])
+        self.modifier = Modifier(table, self.surface, cfg["task"]["elbow"],
+                                 s["transition_depth_m"])
         self.supervisor = Supervisor(cfg)
         self.beta_hat = np.array(s["beta0"], dtype=float)
         self.xi_hat = s["xi0"]
@@ -84,6 +85,8 @@ class ServoCore:
             if dec.impact:
                 self.impacts += 1
                 self.modifier.activate(q)
+            if dec.settled:
+                self.modifier.settle(q)
             d = self.modifier.desired(k)
             g = self.gains
             if law == MOTION:

@@ -34,12 +34,14 @@ class Gains:
     lambda_tn: np.ndarray
     beta_f: float
     gamma_f: float
+    sign_boundary: float
 
     @classmethod
     def from_config(cls, cfg: dict) -> Gains:
         s = cfg["servo"]
         return cls(np.diag(s["fv"]), np.diag(s["lambda_p"]), np.diag(s["adaptation_gain"]),
-                   np.array(s["lambda_tn"]), s["force_integral_gain"], s["gamma_f"])
+                   np.array(s["lambda_tn"]), s["force_integral_gain"], s["gamma_f"],
+                   s["sign_boundary_rad_s"])
 
 
 @dataclass(frozen=True)
@@ -83,8 +85,15 @@ def transition_law(q: np.ndarray, qd: np.ndarray, d: Desired, beta_hat: np.ndarr
     qrdd = Q @ d.qdd + Qdot @ d.qd - g.lam @ ed
     ev = qd - qrd
     evn = P @ ev
-    tau = regressor(q, qd, qrd, qrdd) @ beta_hat - g.fv @ ev - g.lambda_tn * (P @ np.sign(evn))
+    tau = regressor(q, qd, qrd, qrdd) @ beta_hat - g.fv @ ev - g.lambda_tn * (P @ _sgn(evn, g.sign_boundary))
     return tau, ev
+
+
+def _sgn(x: np.ndarray, boundary: float) -> np.ndarray:
+    """sgn(x), or sat(x / boundary) with a boundary layer (0: the pure sign)."""
+    if boundary <= 0.0:
+        return np.sign(x)
+    return np.clip(x / boundary, -1.0, 1.0)
 
 
 @dataclass

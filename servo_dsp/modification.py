@@ -5,7 +5,12 @@ the plan is kept.
 
 In the plan's surface coordinates (arc s, stand-off u along the outward normal), with
 delta the stand-off of the tip from the believed surface at the impact:
-- approach and contact rows: u' = delta, with zero normal velocity and acceleration;
+- approach and contact rows: u' = delta - depth, with zero normal velocity and
+  acceleration. While the transition law runs, depth = servo.transition_depth_m (the
+  held position is a little inside the located surface, so the law presses while the
+  tip settles). At stable contact the surface is located again from the pressed tip and
+  depth becomes 0: the constrained law then sees no normal position error (its joint-space
+  projection Q_phi would otherwise turn one into a normal force bias);
 - leave rows: the planned lift-off shifted by the same amount, u' = delta + u - u_B;
 - return rows: the joint-space return plus a joint offset that fades out with a quintic,
   so the arm comes home to C exactly and the path stays C^2.
@@ -25,8 +30,10 @@ APPROACH, CONTACT, LEAVE, RETURN = 1, 2, 3, 4
 class Modifier:
     """Holds the plan and, once an impact has located the surface, rewrites its rows."""
 
-    def __init__(self, table: dict, surface: ServoSurface, elbow: str) -> None:
+    def __init__(self, table: dict, surface: ServoSurface, elbow: str, depth: float) -> None:
         self.table = table
+        self.transition_depth = depth
+        self.depth = depth
         self.surface = surface
         self.elbow = elbow
         self.active = False
@@ -53,6 +60,13 @@ class Modifier:
         """The first impact of this cycle, with the arm at q."""
         self.surface.locate(q)
         self.active = True
+        self.depth = self.transition_depth
+        self._dq = None
+
+    def settle(self, q: np.ndarray) -> None:
+        """Stable contact, with the arm at q: the pressed tip marks the surface."""
+        self.surface.locate(q)
+        self.depth = 0.0
         self._dq = None
 
     def reset(self) -> None:
@@ -71,9 +85,10 @@ class Modifier:
         s, sd, sdd, u, ud, udd = t["surf"][k]
         delta = self.surface.delta
         if phase in (APPROACH, CONTACT):
-            return self._cartesian(s, delta, sd, 0.0, sdd, 0.0)
+            return self._cartesian(s, delta - self.depth, sd, 0.0, sdd, 0.0)
         if phase == LEAVE:
-            return self._cartesian(s, delta + u - self._u_leave[k], sd, ud, sdd, udd)
+            u_mod = delta - self.depth + u - self._u_leave[k]
+            return self._cartesian(s, u_mod, sd, ud, sdd, udd)
         if phase == RETURN:
             start, length = self._return_runs[k]
             if self._dq is None:
@@ -89,7 +104,8 @@ class Modifier:
     def desired_at_leave_end(self, k: int) -> np.ndarray:
         t = self.table
         s, sd, sdd, u, ud, udd = t["surf"][k]
-        return self._cartesian(s, self.surface.delta + u - self._u_leave[k], sd, ud, sdd, udd).q
+        u_mod = self.surface.delta - self.depth + u - self._u_leave[k]
+        return self._cartesian(s, u_mod, sd, ud, sdd, udd).q
 
     def _cartesian(self, s: float, u: float, sd: float, ud: float, sdd: float, udd: float
                    ) -> Desired:

@@ -25,6 +25,7 @@ FREE, APPROACH, CONTACT, LEAVE, RETURN = 0, 1, 2, 3, 4
 class Decision:
     law: int
     impact: bool = False  # this tick detected the cycle's first impact
+    settled: bool = False  # this tick declared stable contact
 
 
 class Supervisor:
@@ -58,6 +59,7 @@ class Supervisor:
             return Decision(self.law, impact=True)
         if self.law == TRANSITION and self._count(f_n) >= self.stable_ticks:
             self.law = CONSTRAINED
+            return Decision(self.law, settled=True)
         return Decision(self.law)
 
     def _count(self, f_n: float) -> int:
