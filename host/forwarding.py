@@ -31,21 +31,14 @@ class ForwarderCore:
         if records.size == 0:
             return np.zeros(0, FORCE_FIELD)
         polls = self.poll_time(records["publish_ns"])
-        out = np.zeros(records.size, FORCE_FIELD)
-        m = 0
-        for i in range(records.size):
-            value, window = self.filter.step(records["wrench"][i, :3])
-            last_of_poll = i + 1 == records.size or polls[i + 1] != polls[i]
-            if last_of_poll:
-                w = out[m]
-                w["sample_ns"] = records["sample_ns"][i]
-                w["write_ns"] = polls[i] + self.forward_ns
-                w["seq"] = self.seq
-                w["force"] = value
-                w["window"] = window
-                w["flags"] = records["flags"][i]
-                self.seq += 1
-                m += 1
-        return out[:m]
-
-
+        value, window = self.filter.run(records["wrench"][:, :3])
+        last = np.flatnonzero(np.r_[polls[1:] != polls[:-1], True])  # newest of each poll
+        out = np.zeros(last.size, FORCE_FIELD)
+        out["sample_ns"] = records["sample_ns"][last]
+        out["write_ns"] = polls[last] + self.forward_ns
+        out["seq"] = self.seq + np.arange(last.size)
+        out["force"] = value[last]
+        out["window"] = window[last]
+        out["flags"] = records["flags"][last]
+        self.seq += last.size
+        return out

@@ -106,6 +106,8 @@ class InlineRig:
         last_law = -1
         wall0 = time.perf_counter()
         batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
+        h_ns = to_ns(plant.h)
+        steps_per_tick, steps_before_output = T // h_ns, dt // h_ns
         for k in range(n_ticks):
             t_k = k * T
             # 1. servo tick k: the field register as of t_k
@@ -127,10 +129,9 @@ class InlineRig:
                      {"t_ns": tel["out_ns"], "kind": "law", "detail": detail})
                 last_law = tel["law"]
             # 2. plant to t_k+1
-            rec_a = plant.advance(tau_prev, int(round(dt / (plant.h * 1e9))))
-            rec_b = plant.advance(tau, int(round((T - dt) / (plant.h * 1e9))))
+            recs = plant.advance(tau_prev, steps_per_tick, tau, steps_before_output)
             tau_prev = tau
-            sink(PLANT_TRUTH.topic, t_k, plant_truth_message(np.vstack((rec_a, rec_b))))
+            sink(PLANT_TRUTH.topic, t_k, plant_truth_message(recs))
             mon = plant.monitor
             for t_ev in mon.touches[n_touch:]:
                 sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "touch"})

@@ -13,10 +13,12 @@ from numba import njit
 def burr_offset(arc: float, positions: np.ndarray, heights: np.ndarray, width: float) -> float:
     """How far the burrs stand out of the nominal surface at arc coordinate arc."""
     h = 0.0
-    for i in range(positions.shape[0]):
+    # positions are sorted: only the few within 4 widths of the tip matter
+    i = np.searchsorted(positions, arc - 4.0 * width)
+    while i < positions.shape[0] and positions[i] < arc + 4.0 * width:
         u = (arc - positions[i]) / width
-        if -4.0 < u < 4.0:
-            h += heights[i] * math.exp(-u * u)
+        h += heights[i] * math.exp(-u * u)
+        i += 1
     return h
 
 

@@ -62,19 +62,27 @@ class Plant:
     def qd(self) -> np.ndarray:
         return self.state[2:].copy()
 
-    def advance(self, tau: np.ndarray, n_steps: int) -> np.ndarray:
-        """Integrate n_steps under the held torque command tau; returns the step records
-        (columns in plant.dynamics) and feeds them to the sensor and the contact monitor."""
-        t1, t2 = saturate(float(tau[0]), float(tau[1]), self.arm)
-        if (t1, t2) != (float(tau[0]), float(tau[1])):
-            self.saturated_steps += n_steps
+    def advance(self, tau: np.ndarray, n_steps: int, tau_next: np.ndarray | None = None,
+                n_first: int | None = None) -> np.ndarray:
+        """Integrate n_steps under the held torque command tau (or tau for the first
+        n_first steps and tau_next after); returns the step records (columns in
+        plant.dynamics) and feeds them to the sensor and the contact monitor."""
+        ta = self._saturated(tau, n_first if tau_next is not None else n_steps)
+        tb = ta if tau_next is None else self._saturated(tau_next, n_steps - n_first)
         out = np.empty((n_steps, RECORD_WIDTH))
-        advance(self.state, t1, t2, self.t, self.h, self.arm, self.contact, self.surface,
-                self.burr_pos, self.burr_h, self.burr_w, out)
+        advance(self.state, ta, tb, n_steps if tau_next is None else n_first, self.steps,
+                self.h, self.arm, self.contact, self.surface, self.burr_pos, self.burr_h,
+                self.burr_w, out)
         self.steps += n_steps
         self.monitor.update(out)
         self.front_end.process(out)
         return out
+
+    def _saturated(self, tau: np.ndarray, steps: int) -> np.ndarray:
+        t1, t2 = saturate(float(tau[0]), float(tau[1]), self.arm)
+        if t1 != tau[0] or t2 != tau[1]:
+            self.saturated_steps += steps
+        return np.array([t1, t2])
 
     def advance_to(self, tau: np.ndarray, t_end: float) -> np.ndarray:
         """Integrate up to the plant step nearest t_end."""

@@ -9,18 +9,13 @@ Euler (first order on this non-separable Hamiltonian) does not at this step.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
 from plant.contact import ContactParams, contact_force
-from shared.arm import (
-    ArmParams,
-    coriolis_terms,
-    friction_terms,
-    jacobian_terms,
-    mass_terms,
-    tip_terms,
-)
+from shared.arm import ArmParams, friction_terms, jacobian_terms, tip_terms
 from shared.surface import Surface
 
 # Columns of one integrated step's record.
@@ -32,16 +27,24 @@ RECORD_WIDTH = 10
 def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
          arm: ArmParams, cp: ContactParams, surf: Surface,
          bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
-    m11, m12, m22 = mass_terms(q2, arm.p1, arm.p2, arm.p3)
-    c11, c12, c21, c22 = coriolis_terms(q2, qd1, qd2, arm.p3)
-    j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
-    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
+    # The arm's terms written out with shared trigonometry (this is the inner loop);
+    # shared.arm holds the same formulas term by term and the tests compare them.
+    s1, c1 = math.sin(q1), math.cos(q1)
+    s2, c2 = math.sin(q2), math.cos(q2)
+    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    m11 = arm.p1 + 2.0 * arm.p3 * c2
+    m12 = arm.p2 + arm.p3 * c2
+    m22 = arm.p2
+    hs = arm.p3 * s2
+    j11, j12 = -arm.l1 * s1 - arm.l2 * s12, -arm.l2 * s12
+    j21, j22 = arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12
+    x, y = arm.l1 * c1 + arm.l2 * c12, arm.l1 * s1 + arm.l2 * s12
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
     fx, fy, _, _, _ = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
     f1, f2 = friction_terms(qd1, qd2, arm)
-    # M qdd = tau + friction + J^T F - C qd
-    r1 = tau1 + f1 + j11 * fx + j21 * fy - (c11 * qd1 + c12 * qd2)
-    r2 = tau2 + f2 + j12 * fx + j22 * fy - (c21 * qd1 + c22 * qd2)
+    # M qdd = tau + friction + J^T F - C qd, with C = [[-qd2 h, -(qd1+qd2) h], [qd1 h, 0]]
+    r1 = tau1 + f1 + j11 * fx + j21 * fy + hs * (qd2 * qd1 + (qd1 + qd2) * qd2)
+    r2 = tau2 + f2 + j12 * fx + j22 * fy - hs * qd1 * qd1
     det = m11 * m22 - m12 * m12
     return qd1, qd2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
@@ -60,15 +63,20 @@ def write_record(q1: float, q2: float, qd1: float, qd2: float, t: float,
 
 
 @njit(cache=True)
-def advance(state: np.ndarray, tau1: float, tau2: float, t0: float, h: float,
-            arm: ArmParams, cp: ContactParams, surf: Surface,
+def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, step0: int,
+            h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
             bpos: np.ndarray, bh: np.ndarray, bw: float, out: np.ndarray) -> None:
-    """Integrate len(out) steps from state (q1, q2, qd1, qd2) at t0 under a held torque
-    (already saturated), updating state in place and writing one record per step, taken
-    at the step's end."""
+    """Integrate len(out) steps from state (q1, q2, qd1, qd2) at step index step0, the
+    first n_a under torque tau_a and the rest under tau_b (both already saturated: the
+    servo's new output lands mid-chunk), updating state in place and writing one record
+    per step, taken at the step's end. Times are whole steps, so they never drift."""
     q1, q2, qd1, qd2 = state[0], state[1], state[2], state[3]
     for k in range(out.shape[0]):
-        t = t0 + k * h
+        t = (step0 + k) * h
+        if k < n_a:
+            tau1, tau2 = tau_a[0], tau_a[1]
+        else:
+            tau1, tau2 = tau_b[0], tau_b[1]
         a1, a2, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
         b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
                               qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
@@ -82,5 +90,6 @@ def advance(state: np.ndarray, tau1: float, tau2: float, t0: float, h: float,
         q2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
         qd1 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
         qd2 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        write_record(q1, q2, qd1, qd2, t0 + (k + 1) * h, arm, cp, surf, bpos, bh, bw, out[k])
+        write_record(q1, q2, qd1, qd2, (step0 + k + 1) * h, arm, cp, surf, bpos, bh, bw,
+                     out[k])
     state[0], state[1], state[2], state[3] = q1, q2, qd1, qd2

@@ -18,6 +18,7 @@ from shared.records import to_ns
 
 FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
 FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value")
+_ZERO2 = np.zeros(2)
 
 
 @dataclass
@@ -56,29 +57,32 @@ class ServoCore:
         self.e_vfn = 0.0
         self.sigma_mode = 1.0 if s["tangential_model"] == "along" else -1.0
         self.limits = np.array(s["joint_limits_rad"])
+        self._lim = tuple(float(x) for x in self.limits.ravel())
+        self._rows = table["phase"].size
+        self._phase, self._cycle = table["phase"], table["cycle"]
+        self._force, self._surf = table["contact_force"], table["surf"]
         self.fault = FAULT_NONE
         self.impacts = 0
 
     def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
         """(torque, telemetry) for tick inp.k; the torque takes effect at t_k + dt."""
-        n_rows = self.table["phase"].size
-        k = min(inp.k, n_rows - 1)
-        phase = int(self.table["phase"][k])
-        cycle = int(self.table["cycle"][k])
+        k = min(inp.k, self._rows - 1)
+        phase = int(self._phase[k])
+        cycle = int(self._cycle[k])
         q, qd = inp.q, inp.qd
-        n = self.surface.normal(q)
-        c, s = math.cos(q[0] + q[1]), math.sin(q[0] + q[1])
-        fw = np.array([c * inp.force[0] - s * inp.force[1], s * inp.force[0] + c * inp.force[1]])
-        f_n = float(n @ fw)
-        f_t = float(self.surface.tangent(q) @ fw)
+        nx, ny, tx, ty = self.surface.normal_tangent(q)
+        th = q[0] + q[1]
+        c, s = math.cos(th), math.sin(th)
+        fx = c * inp.force[0] - s * inp.force[1]
+        fy = s * inp.force[0] + c * inp.force[1]
+        f_n, f_t = nx * fx + ny * fy, tx * fx + ty * fy
         if cycle != self.supervisor.cycle:
             self.modifier.reset()
             self.e_vfn = 0.0
         self._check_safety(q, qd, inp)
         law = STOPPED
-        tau = np.zeros(2)
-        ev = np.zeros(2)
-        d = self.modifier.desired(k)
+        tau = _ZERO2
+        ev = _ZERO2
         if self.fault == FAULT_NONE:
             dec = self.supervisor.step(phase, cycle, f_n)
             law = dec.law
@@ -90,44 +94,46 @@ class ServoCore:
             d = self.modifier.desired(k)
             g = self.gains
             if law == MOTION:
-                tau, ev, dbeta = motion_law(q, qd, d, self.beta_hat, g)
+                tau, ev, dbeta = motion_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
+                                            g.lam, g.adapt)
                 if self.adaptive:
                     self.beta_hat = self.beta_hat + self.period * dbeta
                 self.e_vfn = 0.0
             elif law == TRANSITION:
-                tau, ev = transition_law(q, qd, d, self.beta_hat, g, self.surface.normal,
+                tau, ev = transition_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv, g.lam,
+                                         g.lambda_tn, g.sign_boundary, self.surface.geom,
                                          self.l1, self.l2)
             else:
-                f_nd = float(self.table["contact_force"][k])
-                travel = float(np.sign(self.table["surf"][k, 1])) or 1.0
+                f_nd = float(self._force[k])
+                travel = 1.0 if self._surf[k, 1] >= 0.0 else -1.0
                 sigma = self.sigma_mode * travel
-                out = hybrid_law(q, qd, d, self.beta_hat, g, self.surface.normal,
-                                 self.surface.tangent, self.l1, self.l2, f_n, f_nd,
-                                 self.e_vfn, self.xi_hat, sigma)
-                tau, ev = out.tau, out.ev
-                self.e_vfn += self.period * out.e_fn
+                tau, ev, e_fn, dxi = hybrid_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
+                                                g.lam, g.beta_f, g.gamma_f, self.surface.geom,
+                                                self.l1, self.l2, f_n, f_nd, self.e_vfn,
+                                                self.xi_hat, sigma)
+                self.e_vfn += self.period * e_fn
                 if self.adapt_xi:
-                    self.xi_hat += self.period * out.dxi
-            if not np.all(np.isfinite(tau)):
+                    self.xi_hat += self.period * dxi
+            if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
                 self.fault = FAULT_NONFINITE
-                law, tau = STOPPED, np.zeros(2)
+                law, tau = STOPPED, _ZERO2
+        else:
+            d = self.modifier.desired(k)
         return tau, {
             "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
             "phase": phase, "cycle": cycle, "q": q, "qd": qd, "q_d": d.q, "qd_d": d.qd,
             "ev": ev, "tau": tau, "f_n": f_n, "f_t": f_t, "sample_ns": inp.force_sample_ns,
-            "window": inp.force_window, "beta_hat": self.beta_hat.copy(),
+            "window": inp.force_window, "beta_hat": self.beta_hat,
             "xi_hat": self.xi_hat, "e_vfn": self.e_vfn, "fault": self.fault,
         }
 
     def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
         if self.fault != FAULT_NONE:
             return
+        vals = (q[0], q[1], qd[0], qd[1], inp.force[0], inp.force[1], inp.force[2])
         if inp.estop:
             self.fault = FAULT_ESTOP
-        elif not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
-                  and np.all(np.isfinite(inp.force))):
+        elif not all(math.isfinite(x) for x in vals):
             self.fault = FAULT_NONFINITE
-        elif np.any(q < self.limits[:, 0]) or np.any(q > self.limits[:, 1]):
+        elif not (self._lim[0] <= q[0] <= self._lim[1] and self._lim[2] <= q[1] <= self._lim[3]):
             self.fault = FAULT_JOINT_LIMIT
-
-

@@ -18,13 +18,22 @@ delta the stand-off of the tip from the believed surface at the impact:
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
-from servo_dsp.geometry import ServoSurface, smoothstep5
-from servo_dsp.laws import Desired
-from shared.arm import inverse_kinematics, jacobian, jacobian_dot_qd
+from servo_dsp.geometry import ServoSurface, smoothstep5, surface_to_joint
 
 APPROACH, CONTACT, LEAVE, RETURN = 1, 2, 3, 4
+
+
+@dataclass(frozen=True)
+class Desired:
+    """One row of the (possibly modified) desired trajectory, joint space."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
 
 
 class Modifier:
@@ -35,7 +44,7 @@ class Modifier:
         self.transition_depth = depth
         self.depth = depth
         self.surface = surface
-        self.elbow = elbow
+        self.elbow_sign = -1.0 if elbow == "up" else 1.0
         self.active = False
         phase = table["phase"]
         # Start and length of every run of RETURN rows, and the u at the start of LEAVE.
@@ -110,9 +119,5 @@ class Modifier:
     def _cartesian(self, s: float, u: float, sd: float, ud: float, sdd: float, udd: float
                    ) -> Desired:
         sf = self.surface
-        p, v, a = sf.to_xy(s, u, sd, ud, sdd, udd)
-        q = inverse_kinematics(p, sf.l1, sf.l2, self.elbow)
-        J = jacobian(q, sf.l1, sf.l2)
-        qd = np.linalg.solve(J, v)
-        qdd = np.linalg.solve(J, a - jacobian_dot_qd(q, qd, sf.l1, sf.l2))
-        return Desired(q, qd, qdd)
+        return Desired(*surface_to_joint(s, u, sd, ud, sdd, udd, sf.frame, sf.l1, sf.l2,
+                                         self.elbow_sign))

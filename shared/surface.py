@@ -29,16 +29,18 @@ class Surface(NamedTuple):
     cx: float
     cy: float
     radius: float
+    cos_alpha: float
+    sin_alpha: float
 
 
 def wall(alpha: float, d: float) -> Surface:
     """The straight wall x + y tan(alpha) = d."""
-    return Surface(WALL, alpha, d, 0.0, 0.0, 0.0)
+    return Surface(WALL, alpha, d, 0.0, 0.0, 0.0, math.cos(alpha), math.sin(alpha))
 
 
 def cylinder(cx: float, cy: float, radius: float) -> Surface:
     """A cylinder of the given centre and radius, the robot outside it."""
-    return Surface(CYLINDER, 0.0, 0.0, cx, cy, radius)
+    return Surface(CYLINDER, 0.0, 0.0, cx, cy, radius, 1.0, 0.0)
 
 
 # Where "no workpiece" puts the wall: far beyond the arm's reach.
@@ -71,7 +73,7 @@ def surface_frame(x: float, y: float, s: Surface) -> tuple:
     """(phi, nx, ny, tx, ty, arc) at the point (x, y): signed distance (> 0 inside the
     material), outward normal, tangent, and the arc-length coordinate along the surface."""
     if s.kind == WALL:
-        ca, sa = math.cos(s.alpha), math.sin(s.alpha)
+        ca, sa = s.cos_alpha, s.sin_alpha
         phi = x * ca + y * sa - s.d * ca
         nx, ny = -ca, -sa
         tx, ty = -sa, ca

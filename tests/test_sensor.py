@@ -74,7 +74,8 @@ def test_constant_force_reads_back_through_the_adc_within_one_count(cfg):
     rec[:, 5], rec[:, 6] = -31.7, 6.2
     fe.process(rec)
     w = np.empty(6)
-    for t in (0.0125, 0.0151, 0.0199):  # within the front end's 8 ms of history
+    t_end = rec[-1, 0]
+    for t in (t_end - 0.0075, t_end - 0.0049, t_end - 0.0001):  # within its 8 ms of history
         sensor_wrench(t, 1.3, -31.7, 6.2, fe.params, w)
         ideal = (fe.gauge_of_wrench @ w + fe.bias
                  + fe.drift * (temperature(t, fe.params) - fe.params.ambient)) / adc.lsb
