@@ -42,6 +42,7 @@ from shared.telemetry import (
     PLANT_TRUTH,
     SERVO_EVENTS,
     SERVO_TICK,
+    Batcher,
     TickBatch,
     force_field_message,
     force_records_message,
@@ -49,6 +50,9 @@ from shared.telemetry import (
 )
 
 Sink = Callable[[str, int, dict], None]
+
+# High-rate channels are logged in messages of this much rig time.
+LOG_BATCH_S = 0.1
 
 
 def check_timing(cfg: dict) -> None:
@@ -174,13 +178,15 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     messages: dict[str, list[tuple[int, dict]]] = {}
     rec = Recorder(out_dir / "run.mcap") if out_dir is not None else None
     try:
-        def sink(topic: str, t_ns: int, msg: dict) -> None:
+        def emit(topic: str, t_ns: int, msg: dict) -> None:
             messages.setdefault(topic, []).append((t_ns, msg))
             if rec is not None:
                 rec.write(topic, t_ns, msg)
 
+        sink = Batcher(emit, to_ns(LOG_BATCH_S))
         rig = InlineRig(cfg)
         facts = rig.run(sink, progress)
+        sink.flush()
     finally:
         if rec is not None:
             rec.close()

@@ -21,11 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.arm import (
-    coriolis_matrix,
     inverse_kinematics,
-    jacobian,
-    jacobian_dot_qd,
-    mass_matrix,
 )
 from shared.surface import SurfaceCoords
 
@@ -82,6 +78,29 @@ def quintic(tau: np.ndarray, T: float, x0: np.ndarray, v0: np.ndarray, a0: np.nd
     return pos, vel, acc
 
 
+def _jacobians(q: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """J(q) for every row of q, (N, 2, 2)."""
+    s1, c1 = np.sin(q[:, 0]), np.cos(q[:, 0])
+    s12, c12 = np.sin(q[:, 0] + q[:, 1]), np.cos(q[:, 0] + q[:, 1])
+    J = np.empty((q.shape[0], 2, 2))
+    J[:, 0, 0], J[:, 0, 1] = -l1 * s1 - l2 * s12, -l2 * s12
+    J[:, 1, 0], J[:, 1, 1] = l1 * c1 + l2 * c12, l2 * c12
+    return J
+
+
+def _tips(q: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    return np.column_stack((l1 * np.cos(q[:, 0]) + l2 * np.cos(q[:, 0] + q[:, 1]),
+                            l1 * np.sin(q[:, 0]) + l2 * np.sin(q[:, 0] + q[:, 1])))
+
+
+def _jdot_qd(q: np.ndarray, qd: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """Jdot qd for every row (shared.arm.jacobian_dot_qd, vectorised)."""
+    w1, w12 = qd[:, 0] ** 2, (qd[:, 0] + qd[:, 1]) ** 2
+    a12 = q[:, 0] + q[:, 1]
+    return np.column_stack((-l1 * np.cos(q[:, 0]) * w1 - l2 * np.cos(a12) * w12,
+                            -l1 * np.sin(q[:, 0]) * w1 - l2 * np.sin(a12) * w12))
+
+
 class _Builder:
     """Accumulates segments sampled at the servo period, each starting where the last
     ended (the sample times are global so segments join without a gap)."""
@@ -107,29 +126,35 @@ class _Builder:
         self.surf_rows.append(np.zeros((tau.size, 6)))
         z = np.zeros(2)
         q, qd, qdd = quintic(tau, T, q0, z, z, q1, z, z)
-        p = np.array([self._fk(x) for x in q])
-        v = np.array([jacobian(x, self.l1, self.l2) @ y for x, y in zip(q, qd, strict=True)])
-        a = np.array([jacobian(x, self.l1, self.l2) @ z2 + jacobian_dot_qd(x, y, self.l1, self.l2)
-                      for x, y, z2 in zip(q, qd, qdd, strict=True)])
+        J = _jacobians(q, self.l1, self.l2)
+        p = _tips(q, self.l1, self.l2)
+        v = np.einsum("nij,nj->ni", J, qd)
+        a = np.einsum("nij,nj->ni", J, qdd) + _jdot_qd(q, qd, self.l1, self.l2)
         self._add(q, qd, qdd, p, v, a, phase, force, T)
 
     def cartesian(self, p: np.ndarray, v: np.ndarray, a: np.ndarray, phase: int, force: float,
                   T: float) -> None:
         """A Cartesian segment already sampled at this builder's times."""
-        q = np.empty_like(p)
-        qd = np.empty_like(p)
-        qdd = np.empty_like(p)
-        for i in range(p.shape[0]):
-            try:
-                q[i] = inverse_kinematics(p[i], self.l1, self.l2, self.elbow)
-            except ValueError as e:
-                raise TrajectoryError(f"trajectory leaves the workspace: {e}") from None
-            J = jacobian(q[i], self.l1, self.l2)
-            if abs(np.linalg.det(J)) < 1e-9:
-                raise TrajectoryError(f"trajectory passes through a singular point at "
-                                      f"({p[i, 0]:.3f}, {p[i, 1]:.3f}) m")
-            qd[i] = np.linalg.solve(J, v[i])
-            qdd[i] = np.linalg.solve(J, a[i] - jacobian_dot_qd(q[i], qd[i], self.l1, self.l2))
+        l1, l2 = self.l1, self.l2
+        c2 = (np.sum(p**2, axis=1) - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+        bad = np.flatnonzero(np.abs(c2) > 1.0)
+        if bad.size:
+            x, y = p[bad[0]]
+            raise TrajectoryError(f"trajectory leaves the workspace: point ({x:.4f}, {y:.4f}) m "
+                                  "is outside the arm's reach")
+        s2 = np.sqrt(1.0 - c2**2) * (-1.0 if self.elbow == "up" else 1.0)
+        q2 = np.arctan2(s2, c2)
+        q1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(l2 * s2, l1 + l2 * c2)
+        q = np.column_stack((q1, q2))
+        J = _jacobians(q, l1, l2)
+        det = np.linalg.det(J)
+        sing = np.flatnonzero(np.abs(det) < 1e-9)
+        if sing.size:
+            x, y = p[sing[0]]
+            raise TrajectoryError(f"trajectory passes through a singular point at "
+                                  f"({x:.3f}, {y:.3f}) m")
+        qd = np.linalg.solve(J, v[:, :, None])[:, :, 0]
+        qdd = np.linalg.solve(J, (a - _jdot_qd(q, qd, l1, l2))[:, :, None])[:, :, 0]
         self._add(q, qd, qdd, p, v, a, phase, force, T)
 
     def _fk(self, q: np.ndarray) -> np.ndarray:
@@ -256,32 +281,43 @@ def generate(cfg: dict) -> Trajectory:
 def check(cfg: dict, traj: Trajectory) -> None:
     """Refuse a table the arm cannot follow: singular, too fast or torque-infeasible."""
     a, m = cfg["plant"]["arm"], cfg["plant"]["motor"]
-    beta = np.array([a["p1"], a["p2"], a["p3"]])
+    p1, p2, p3 = a["p1"], a["p2"], a["p3"]
     limit = np.array(m["torque_limit"]) * cfg["task"]["torque_margin"]
     qd_max = 2 * math.pi * m["speed_limit_rev_s"]
     min_sin = cfg["task"]["min_sin_q2"]
-    sc = SurfaceCoords(cfg) if cfg["plant"]["contact"]["surface"] != "none" else None
-    for k in range(len(traj)):
-        q, qd, qdd = traj.q[k], traj.qd[k], traj.qdd[k]
-        t = k * traj.period
-        if traj.phase[k] != FREE or cfg["task"]["kind"] == "free-motion-2":
-            if abs(math.sin(q[1])) < min_sin:
-                raise TrajectoryError(
-                    f"trajectory comes within sin(q2) = {abs(math.sin(q[1])):.3f} of a "
-                    f"singular point at t = {t:.3f} s (limit task.min_sin_q2 = {min_sin})")
-        if np.any(np.abs(qd) > qd_max):
-            raise TrajectoryError(f"trajectory exceeds the joint speed limit "
-                                  f"({qd_max:.1f} rad/s) at t = {t:.3f} s")
-        tau = mass_matrix(q, beta) @ qdd + coriolis_matrix(q, qd, beta) @ qd
-        if traj.contact_force[k] > 0 and sc is not None:
-            n = sc.n if sc.kind != "cylinder" else _radial(traj.p[k], sc.c)
-            tau = tau - jacobian(q, a["l1"], a["l2"]).T @ (traj.contact_force[k] * n)
-        over = np.abs(tau) > limit
-        if np.any(over):
-            j = int(np.argmax(over))
-            raise TrajectoryError(
-                f"trajectory needs {abs(tau[j]):.0f} N m at joint {j + 1} at t = {t:.3f} s, "
-                f"over its limit of {limit[j]:.0f} N m (task.torque_margin of the peak)")
+    q, qd, qdd = traj.q, traj.qd, traj.qdd
+    times = np.arange(len(traj)) * traj.period
+    cart = (traj.phase != FREE) | (cfg["task"]["kind"] == "free-motion-2")
+    near = np.flatnonzero(cart & (np.abs(np.sin(q[:, 1])) < min_sin))
+    if near.size:
+        k = near[0]
+        raise TrajectoryError(
+            f"trajectory comes within sin(q2) = {abs(math.sin(q[k, 1])):.3f} of a "
+            f"singular point at t = {times[k]:.3f} s (limit task.min_sin_q2 = {min_sin})")
+    fast = np.flatnonzero(np.any(np.abs(qd) > qd_max, axis=1))
+    if fast.size:
+        raise TrajectoryError(f"trajectory exceeds the joint speed limit "
+                              f"({qd_max:.1f} rad/s) at t = {times[fast[0]]:.3f} s")
+    c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
+    h = p3 * s2
+    tau = np.column_stack((
+        (p1 + 2 * p3 * c2) * qdd[:, 0] + (p2 + p3 * c2) * qdd[:, 1]
+        - h * qd[:, 1] * qd[:, 0] - h * (qd[:, 0] + qd[:, 1]) * qd[:, 1],
+        (p2 + p3 * c2) * qdd[:, 0] + p2 * qdd[:, 1] + h * qd[:, 0] ** 2))
+    if cfg["plant"]["contact"]["surface"] != "none" and np.any(traj.contact_force > 0):
+        sc = SurfaceCoords(cfg)
+        n = (np.tile(sc.n, (len(traj), 1)) if sc.kind != "cylinder"
+             else (traj.p - sc.c) / np.linalg.norm(traj.p - sc.c, axis=1)[:, None])
+        J = _jacobians(q, a["l1"], a["l2"])
+        tau = tau - np.einsum("nji,nj->ni", J, n) * traj.contact_force[:, None]
+    over = np.abs(tau) > limit
+    rows = np.flatnonzero(np.any(over, axis=1))
+    if rows.size:
+        k = rows[0]
+        j = int(np.argmax(over[k]))
+        raise TrajectoryError(
+            f"trajectory needs {abs(tau[k, j]):.0f} N m at joint {j + 1} at t = {times[k]:.3f} s, "
+            f"over its limit of {limit[j]:.0f} N m (task.torque_margin of the peak)")
 
 
 def _radial(p: np.ndarray, c: np.ndarray) -> np.ndarray:

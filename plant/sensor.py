@@ -121,6 +121,35 @@ def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndar
             out[k, i] = y
 
 
+@njit(cache=True)
+def _interpolate(ts: np.ndarray, vs: np.ndarray, times: np.ndarray, out: np.ndarray) -> None:
+    """Linear interpolation of the rows of vs (at sorted times ts) at sorted times."""
+    j = 1
+    for i in range(times.shape[0]):
+        t = times[i]
+        while j < ts.shape[0] - 1 and ts[j] < t:
+            j += 1
+        a = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
+        a = min(max(a, 0.0), 1.0)
+        for c in range(vs.shape[1]):
+            out[i, c] = (1.0 - a) * vs[j - 1, c] + a * vs[j, c]
+
+
+@njit(cache=True)
+def _quantise(volts: np.ndarray, lsb: float, lo: int, hi: int, counts: np.ndarray,
+              saturated: np.ndarray) -> None:
+    for i in range(volts.shape[0]):
+        sat = False
+        for c in range(volts.shape[1]):
+            r = np.rint(volts[i, c] / lsb)
+            if r < lo:
+                r, sat = lo, True
+            elif r > hi:
+                r, sat = hi, True
+            counts[i, c] = np.int32(r)
+        saturated[i] = sat
+
+
 class AnalogFrontEnd:
     """The six bridge signals as continuous voltages the force DSP can sample at any time
     within the recent span the plant has integrated (the last two servo periods)."""
@@ -165,12 +194,12 @@ class AnalogFrontEnd:
         ts = self._t
         if times.size == 0:
             return np.empty((0, N_GAUGES))
-        if ts.size == 0 or times.min() < ts[0] - 1e-12 or times.max() > ts[-1] + 1e-12:
-            raise ValueError(f"sensor sampled at {times.min():.6f}..{times.max():.6f} s "
+        if ts.size < 2 or times[0] < ts[0] - 1e-12 or times[-1] > ts[-1] + 1e-12:
+            raise ValueError(f"sensor sampled at {times[0]:.6f}..{times[-1]:.6f} s "
                              f"outside the integrated span")
-        i = np.clip(np.searchsorted(ts, times), 1, ts.size - 1)
-        a = np.clip((times - ts[i - 1]) / (ts[i] - ts[i - 1]), 0.0, 1.0)[:, None]
-        return (1.0 - a) * self._v[i - 1] + a * self._v[i]
+        out = np.empty((times.size, N_GAUGES))
+        _interpolate(ts, self._v, times, out)
+        return out
 
     def temperature(self, t: float) -> float:
         """The sensor's temperature channel at time t, degC."""
@@ -205,9 +234,10 @@ class Adc:
 
     def convert_many(self, volts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(counts, saturated per row) for rows of channel voltages."""
-        raw = np.rint(np.asarray(volts) / self.lsb)
-        counts = np.clip(raw, self.lo, self.hi).astype(np.int32)
-        return counts, np.any((raw < self.lo) | (raw > self.hi), axis=1)
+        counts = np.empty(volts.shape, np.int32)
+        saturated = np.empty(volts.shape[0], np.bool_)
+        _quantise(volts, self.lsb, self.lo, self.hi, counts, saturated)
+        return counts, saturated
 
     def volts(self, counts: np.ndarray) -> np.ndarray:
         """The voltage a code stands for."""

@@ -117,3 +117,37 @@ class TickBatch:
             msg[name] = np.array(vals, dtype=np.int64 if kind == "integer" else np.float64)
         self.rows = []
         return msg
+
+
+class Batcher:
+    """Joins a batched channel's messages over a span of rig time into one message (fewer,
+    larger messages: the recorder's cost is per message as much as per byte)."""
+
+    def __init__(self, emit, span_ns: int) -> None:  # noqa: ANN001
+        self.emit = emit
+        self.span_ns = span_ns
+        self._parts: dict[str, list[dict]] = {}
+        self._t0: dict[str, int] = {}
+
+    def __call__(self, topic: str, t_ns: int, msg: dict) -> None:
+        if not BY_TOPIC[topic].batched:
+            self.emit(topic, t_ns, msg)
+            return
+        if topic not in self._parts:
+            self._parts[topic] = []
+            self._t0[topic] = t_ns
+        self._parts[topic].append(msg)
+        if t_ns - self._t0[topic] >= self.span_ns:
+            self._flush(topic)
+
+    def _flush(self, topic: str) -> None:
+        parts = self._parts.pop(topic)
+        t0 = self._t0.pop(topic)
+        joined = parts[0] if len(parts) == 1 else {
+            k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        self.emit(topic, t0, joined)
+
+    def flush(self) -> None:
+        """Emit everything held (end of run)."""
+        for topic in list(self._parts):
+            self._flush(topic)
