@@ -29,6 +29,7 @@ class ContactParams(NamedTuple):
     tangential: float
     runout: float
     runout_omega: float
+    tangential_limit: float  # largest |f_t| the tool can produce (its stall force), N
 
 
 def tangential_ratio(cfg: dict) -> float:
@@ -50,6 +51,8 @@ def contact_params(cfg: dict, tangential: float | None = None) -> ContactParams:
         c["stiffness"], c["exponent"], c["damping_s_per_m"], c["slip_smoothing_m_s"],
         tangential_ratio(cfg) if tangential is None else tangential,
         runout, 2.0 * math.pi * tool["bearing_freq_hz"],
+        tool["stall_force_N"] if tool["finishing_mode"] in (1, 2) and tangential is None
+        else math.inf,
     )
 
 
@@ -74,4 +77,7 @@ def contact_force(
         fn = 0.0
     vt = tx * vx + ty * vy
     ft = cp.tangential * fn * math.tanh(vt / cp.slip_smoothing)
+    # The grinding force is driven by the tool's air motor, so it is bounded by what the
+    # motor can give; friction (passive) has no such bound.
+    ft = min(max(ft, -cp.tangential_limit), cp.tangential_limit)
     return fn * nx + ft * tx, fn * ny + ft * ty, fn, ft, pen

@@ -50,6 +50,47 @@ def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
 
 
 @njit(cache=True)
+def _rk4(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
+         h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
+         bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+    a1, a2, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
+    b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
+                          qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
+                          arm, cp, surf, bpos, bh, bw)
+    c1, c2, c3, c4 = _rhs(q1 + 0.5 * h * b1, q2 + 0.5 * h * b2, qd1 + 0.5 * h * b3,
+                          qd2 + 0.5 * h * b4, tau1, tau2, t + 0.5 * h,
+                          arm, cp, surf, bpos, bh, bw)
+    d1, d2, d3, d4 = _rhs(q1 + h * c1, q2 + h * c2, qd1 + h * c3, qd2 + h * c4,
+                          tau1, tau2, t + h, arm, cp, surf, bpos, bh, bw)
+    return (q1 + h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+            q2 + h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
+            qd1 + h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+            qd2 + h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4))
+
+
+@njit(cache=True)
+def _substeps(q1: float, q2: float, qd1: float, qd2: float, t: float, h: float,
+              arm: ArmParams, cp: ContactParams, surf: Surface,
+              bpos: np.ndarray, bh: np.ndarray, bw: float) -> int:
+    """How many RK4 substeps the contact's local stiffness needs this step."""
+    j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
+    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
+    vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
+    _, _, _, _, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
+    speed = math.hypot(vx, vy)
+    # the deepest the tip can be by the end of the step
+    d = max(pen, 0.0) + h * speed
+    if pen + h * speed <= 0.0:
+        return 1
+    # local spring rate and damping of the Hunt-Crossley force there, against the lightest
+    # mass the tip can present (arm.min_tip_mass, a lower bound over the workspace)
+    k_loc = cp.stiffness * cp.exponent * d ** (cp.exponent - 1.0) * (1.0 + cp.damping * speed)
+    b_loc = cp.stiffness * cp.damping * d**cp.exponent
+    rate = math.sqrt(k_loc / arm.min_tip_mass) + b_loc / arm.min_tip_mass
+    return max(1, min(4096, int(math.ceil(h * rate))))
+
+
+@njit(cache=True)
 def write_record(q1: float, q2: float, qd1: float, qd2: float, t: float,
                  arm: ArmParams, cp: ContactParams, surf: Surface,
                  bpos: np.ndarray, bh: np.ndarray, bw: float, row: np.ndarray) -> None:
@@ -77,19 +118,16 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
             tau1, tau2 = tau_a[0], tau_a[1]
         else:
             tau1, tau2 = tau_b[0], tau_b[1]
-        a1, a2, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
-        b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
-                              qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
-                              arm, cp, surf, bpos, bh, bw)
-        c1, c2, c3, c4 = _rhs(q1 + 0.5 * h * b1, q2 + 0.5 * h * b2, qd1 + 0.5 * h * b3,
-                              qd2 + 0.5 * h * b4, tau1, tau2, t + 0.5 * h,
-                              arm, cp, surf, bpos, bh, bw)
-        d1, d2, d3, d4 = _rhs(q1 + h * c1, q2 + h * c2, qd1 + h * c3, qd2 + h * c4,
-                              tau1, tau2, t + h, arm, cp, surf, bpos, bh, bw)
-        q1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        q2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        qd1 += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        qd2 += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        # Deep, fast penetration makes the contact (spring and Hunt-Crossley damping)
+        # stiffer than one step can follow: split the step so h_sub * (omega + b/m) <= 1,
+        # well inside RK4's stability region. In ordinary contact this is one substep, so
+        # results are those of the fixed step.
+        n_sub = _substeps(q1, q2, qd1, qd2, t, h, arm, cp, surf, bpos, bh, bw)
+        hs = h / n_sub
+        for j in range(n_sub):
+            ts = t + j * hs
+            q1, q2, qd1, qd2 = _rk4(q1, q2, qd1, qd2, tau1, tau2, ts, hs, arm, cp, surf,
+                                    bpos, bh, bw)
         write_record(q1, q2, qd1, qd2, (step0 + k + 1) * h, arm, cp, surf, bpos, bh, bw,
                      out[k])
     state[0], state[1], state[2], state[3] = q1, q2, qd1, qd2

@@ -52,6 +52,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "plant.tool.grinding_coefficient_mode1": (0.0, 5.0, True),
     "plant.tool.grinding_coefficient_mode2": (0.0, 5.0, True),
     "plant.tool.speed_rpm": (0.0, 60000.0, True),
+    "plant.tool.stall_force_N": (0.0, None, False),
     "plant.tool.unbalance_N": (0.0, None, True),
     "plant.tool.unbalance_2x_N": (0.0, None, True),
     "plant.tool.bearing_runout_m": (0.0, 1e-4, True),

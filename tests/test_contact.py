@@ -16,7 +16,7 @@ NO_BURRS = (np.empty(0), np.empty(0), 1e-3)
 
 
 def _cp(tangential: float = 0.0, damping: float = 5.0) -> ContactParams:
-    return ContactParams(3e6, 1.0, damping, 1e-4, tangential, 0.0, 0.0)
+    return ContactParams(3e6, 1.0, damping, 1e-4, tangential, 0.0, 0.0, float("inf"))
 
 
 def test_wall_frame_conventions():
