@@ -55,6 +55,37 @@ def filter_delay_s(cfg: dict) -> float:
     return (n - 1) / 2.0 / rate
 
 
+def publish_period_s(cfg: dict) -> float:
+    """How often the force DSP publishes a record: each sample, each block, or each tick."""
+    d = cfg["force_dsp"]
+    if d["sync_with_servo"]:
+        return cfg["servo"]["period_s"]
+    n = d["block_length"] if d["filter"] == "block" else 1
+    return n / d["rate_hz"]
+
+
+def expected_delays_s(cfg: dict) -> dict:
+    """The delay ranges this config's mechanics give (docs/metrics.md derives them).
+
+    sample: a record published p_f after its newest sample waits up to one poll period
+    for the host, is written forward_time later and is read at the next tick; the tick's
+    output leaves dt after. Mode 1 samples at the tick itself, one tick before it is used.
+    switching (lower bound, and the bound if the first sample after the touch already
+    crosses the threshold): the same chain plus up to one publish period and one tick."""
+    T = cfg["servo"]["period_s"]
+    dt = cfg["servo"]["compute_time_s"]
+    pf = cfg["force_dsp"]["compute_time_s"]
+    poll, fwd = cfg["host"]["poll_period_s"], cfg["host"]["forward_time_s"]
+    pub = publish_period_s(cfg)
+    if cfg["force_dsp"]["sync_with_servo"]:
+        sample = [T + dt, T + dt]
+        switch = [dt + pf + fwd, 2 * T + dt]
+    else:
+        sample = [dt + pf + fwd, dt + pf + poll + fwd + pub]
+        switch = [dt + pf + fwd, dt + pf + poll + fwd + pub + T + filter_delay_s(cfg)]
+    return {"sample_delay_s": sample, "switching_delay_s": switch}
+
+
 def band_rms(x: np.ndarray, rate: float, lo: float, hi: float) -> float:
     """RMS of x's content between lo and hi Hz (mean removed, periodogram)."""
     if x.size < 8:
@@ -165,6 +196,7 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
                               if switch_s is not None and first_contact is not None else None),
         "sample_delay_s": _stats(sample_delay),
         "filter_delay_s": filter_delay_s(cfg),
+        "expected": expected_delays_s(cfg),
         "peak_normal_force_N": peak, "rebounds": rebounds,
         "force_rise_time_s": rise, "force_overshoot_pct": overshoot,
         "force_error_l2": force_l2, "force_error_rms_N": force_rms,

@@ -1,0 +1,112 @@
+"""The complete task on the inline rig: calibration against the thesis's transition study,
+force regulation, the five modes' delays, the log and summary contracts, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from tests.conftest import run_rig
+from tests.rigrun import run
+
+DESIGN_KEYS = (
+    "experiment", "mode", "control", "clock", "zeta_m", "seed", "sim_time_s", "wall_time_s",
+    "realtime_factor", "first_contact_s", "switch_s", "switching_delay_s", "sample_delay_s",
+    "filter_delay_s", "peak_normal_force_N", "rebounds", "force_rise_time_s",
+    "force_overshoot_pct", "force_error_l2", "force_error_rms_N", "normal_error_rms_m",
+    "tangential_error_rms_m", "xi_true", "xi_hat_final", "beta_hat_final", "noise_30_40Hz_N",
+    "deadline_misses", "lost_records", "faults",
+)
+
+
+@pytest.mark.parametrize("control", ["transition", "direct"])
+def test_transition_study_without_uncertainty(control):
+    s, _, _ = run("wall-transition", None, "plant.wall.zeta_m=0.0", f'servo.control="{control}"')
+    assert 45.0 <= s["peak_normal_force_N"] <= 80.0
+    assert s["rebounds"] == 0
+
+
+@pytest.mark.parametrize("speed", ["low", "high"])
+def test_transition_control_beats_direct_switch_at_5mm(speed):
+    t, _, _ = run("wall-transition", None, "plant.wall.zeta_m=0.005", f'task.speed="{speed}"')
+    d, _, _ = run("wall-transition", None, "plant.wall.zeta_m=0.005", f'task.speed="{speed}"',
+                  'servo.control="direct"')
+    assert t["peak_normal_force_N"] < 0.95 * d["peak_normal_force_N"]
+    assert t["rebounds"] <= 1 and t["rebounds"] < d["rebounds"]
+    assert t["switching_delay_s"] is not None and d["switch_s"] is None
+
+
+@pytest.mark.parametrize("force", [20.0, 40.0])
+def test_wall_following_regulates_the_normal_force(force):
+    s, _, _ = run("wall-following", None, f"task.force_N={force}")
+    assert s["force_error_rms_N"] < 0.05 * force
+    assert s["rebounds"] == 0
+
+
+@pytest.mark.parametrize("mode", [1, 2, 3, 4, 5])
+def test_each_mode_runs_with_delays_where_its_mechanics_put_them(mode):
+    s, tel, cfg = run(None, mode)
+    lo, hi = s["expected"]["sample_delay_s"]
+    d = s["sample_delay_s"]
+    assert lo - 1e-9 <= d["min"] <= d["max"] <= hi + 1e-9
+    assert s["switching_delay_s"] >= s["expected"]["switching_delay_s"][0] - 1e-9
+    if mode == 1:
+        assert d["min"] == pytest.approx(cfg["servo"]["period_s"] + cfg["servo"]["compute_time_s"])
+    if mode == 3:
+        assert s["filter_delay_s"] == pytest.approx(7 / 2 / 2000.0)
+
+
+def test_mode_3_block_average_kills_the_30_40hz_alias_that_mode_2_passes():
+    m2, _, _ = run(None, 2)
+    m3, _, _ = run(None, 3)
+    assert m3["noise_30_40Hz_N"] < 0.2 * m2["noise_30_40Hz_N"]
+
+
+def test_rig_run_writes_a_readable_log_and_the_summary_contract(tmp_path):
+    from mcap.reader import make_reader
+
+    r = run_rig("run", "--out", str(tmp_path), "--json", timeout=180)
+    assert r.returncode == 0, r.stderr
+    s = json.loads(r.stdout)
+    for key in DESIGN_KEYS:
+        assert key in s, key
+    assert s["mode"] == 5 and s["control"] == "transition" and s["zeta_m"] == 0.005
+    assert json.loads((tmp_path / "summary.json").read_text()) == s
+    with open(tmp_path / "run.mcap", "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        topics = {c.topic for c in summary.channels.values()}
+        assert {"/plant/truth", "/servo/tick", "/force_dsp/records", "/host/force_field"} <= topics
+        for ch in summary.channels.values():
+            schema = summary.schemas[ch.schema_id]
+            assert schema.encoding == "jsonschema" and json.loads(schema.data)["properties"]
+        n = sum(1 for _ in reader.iter_messages())
+    assert n > 100
+
+
+def test_same_seed_same_run_other_seed_other_noise():
+    a, ta, _ = run(None, None, "task.cycles=1", "run.seed=3")
+    b, tb, _ = run(None, None, "task.cycles=1", "run.seed=3", "plant.sensor.tip_offset_m=0.1")
+    c, tc, _ = run(None, None, "task.cycles=1", "run.seed=4")
+    np.testing.assert_array_equal(ta["/servo/tick"]["tau1"], tb["/servo/tick"]["tau1"])
+    assert not np.array_equal(ta["/servo/tick"]["f_n"], tc["/servo/tick"]["f_n"])
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["run", "--experiment", "nope"], "valid: cylinder-following"),
+    (["run", "--mode", "6"], "valid: 1, 2, 3, 4, 5"),
+    (["run", "--set", "task.home_m=[0.9, 0.0]"], "outside the arm's reach"),
+    (["run", "--set", "task.wall.contact_centre_m=0.5"], "leaves the workspace"),
+    (["run", "--set", "plant.motor.torque_limit=[245.0, 0.5]"], "over its limit"),
+    (["run", "--set", "task.free2.radius_m=0.4", "--experiment", "free-motion-2"], "reach"),
+    (["run", "--speed", "medium"], "--speed"),
+    (["run", "--zeta", "-1"], "--zeta"),
+    (["run", "--clock", "wall"], "multi-process rig"),
+])
+def test_bad_runs_are_refused_with_one_line(args, needle, tmp_path):
+    r = run_rig(*args, "--out", str(tmp_path), timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], r.stderr
