@@ -9,7 +9,7 @@ from host.summary import concat, summarize
 from shared.config import CONFIG_DIR, load_config
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def run(experiment: str | None = None, mode: int | None = None, *overrides: str) -> tuple:
     """(summary, {topic: joined fields}) of one inline run."""
     files = []
