@@ -166,7 +166,7 @@ class InlineRig:
                 sink(SERVO_TICK.topic, int(msg["t_ns"][0]), msg)
             if progress is not None:
                 progress(k + 1, n_ticks)
-        return {"wall_time_s": time.perf_counter() - wall0, "sim_time_s": n_ticks * T * 1e-9,
+        return {"loop_time_s": time.perf_counter() - wall0, "sim_time_s": n_ticks * T * 1e-9,
                 "saturated_steps": plant.saturated_steps, "impacts": servo.impacts}
 
 
@@ -175,6 +175,7 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts)."""
     from shared.recorder import Recorder
 
+    wall0 = time.perf_counter()
     messages: dict[str, list[tuple[int, dict]]] = {}
     rec = Recorder(out_dir / "run.mcap") if out_dir is not None else None
     try:
@@ -190,5 +191,7 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     finally:
         if rec is not None:
             rec.close()
+    # wall time from planning to the finished log (process start-up and imports excluded)
+    facts["wall_time_s"] = time.perf_counter() - wall0
     facts["trajectory"] = rig.traj
     return messages, facts
