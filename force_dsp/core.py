@@ -12,7 +12,10 @@ the tool frame. Turning it into world and constraint axes is the servo's job.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from shared.records import (
     FLAG_OVER_LIMIT,
@@ -20,6 +23,30 @@ from shared.records import (
     FORCE_RECORD,
     to_ns,
 )
+
+
+@njit(cache=True)
+def _calibrate(counts: np.ndarray, temperature: np.ndarray, saturated: np.ndarray, lsb: float,
+               bias_v: np.ndarray, bias_temp: float, drift: np.ndarray, C: np.ndarray,
+               tip_offset: float, limit: float, w: np.ndarray, flags: np.ndarray) -> None:
+    """Per sample: volts less bias and temperature drift, calibrated, moments moved to the
+    tip (r = (tip_offset, 0, 0): M_tip = M_sensor - r x F), saturation and overload flags."""
+    volts = np.empty(6)
+    for i in range(counts.shape[0]):
+        dtemp = temperature[i] - bias_temp
+        for c in range(6):
+            volts[c] = counts[i, c] * lsb - bias_v[c] - drift[c] * dtemp
+        for r in range(6):
+            acc = 0.0
+            for c in range(6):
+                acc += C[r, c] * volts[c]
+            w[i, r] = acc
+        w[i, 4] += tip_offset * w[i, 2]
+        w[i, 5] -= tip_offset * w[i, 1]
+        f = FLAG_SATURATED if saturated[i] else 0
+        if math.sqrt(w[i, 0] ** 2 + w[i, 1] ** 2 + w[i, 2] ** 2) > limit:
+            f |= FLAG_OVER_LIMIT
+        flags[i] = f
 
 
 class ForceDspCore:
@@ -43,17 +70,17 @@ class ForceDspCore:
         self._pending_flags = 0
         self.seq = 0
 
-    def wrench(self, counts: np.ndarray, temperature: np.ndarray) -> np.ndarray:
-        """Tool-frame wrenches (n, 6) from counts (n, 6) and the temperature channel (n,)."""
-        volts = counts * self.lsb - self.bias_v - np.outer(temperature - self.bias_temp,
-                                                           self.drift)
-        w = volts @ self.calibration.T
-        # Moment reference from the sensor origin to the tip, r = (tip_offset, 0, 0):
-        # M_tip = M_sensor - r x F.
-        r = self.tip_offset
-        w[:, 4] += r * w[:, 2]
-        w[:, 5] -= r * w[:, 1]
-        return w
+    def wrench(self, counts: np.ndarray, temperature: np.ndarray,
+               saturated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Tool-frame wrenches (n, 6) and flags (n,) from counts (n, 6) and the temperature
+        channel (n,)."""
+        n = counts.shape[0]
+        w = np.empty((n, 6))
+        flags = np.empty(n, np.uint32)
+        sat = np.zeros(n, np.bool_) if saturated is None else saturated
+        _calibrate(counts, temperature, sat, self.lsb, self.bias_v, self.bias_temp, self.drift,
+                   self.calibration, self.tip_offset, self.limit, w, flags)
+        return w, flags
 
     def process(self, sample_ns: np.ndarray, counts: np.ndarray, saturated: np.ndarray,
                 temperature: np.ndarray) -> np.ndarray:
@@ -71,10 +98,7 @@ class ForceDspCore:
                 self.bias_temp = float(np.mean(self._bias_temp))
         if self.bias_v is None or start >= n:
             return np.zeros(0, FORCE_RECORD)
-        w = self.wrench(counts[start:], temperature[start:])
-        flags = np.where(saturated[start:], FLAG_SATURATED, 0).astype(np.uint32)
-        flags |= np.where(np.linalg.norm(w[:, :3], axis=1) > self.limit, FLAG_OVER_LIMIT, 0
-                          ).astype(np.uint32)
+        w, flags = self.wrench(counts[start:], temperature[start:], saturated[start:])
         times = sample_ns[start:]
         if self.block == 1:
             rec = np.zeros(times.size, FORCE_RECORD)
