@@ -7,6 +7,7 @@ it was made from, so the servo's sample delay is measured end to end."""
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from host.filters import make_filter
 from shared.records import FORCE_FIELD, to_ns
@@ -30,15 +31,32 @@ class ForwarderCore:
         """Field writes for records (FORCE_RECORD, in publish order)."""
         if records.size == 0:
             return np.zeros(0, FORCE_FIELD)
-        polls = self.poll_time(records["publish_ns"])
         value, window = self.filter.run(records["wrench"][:, :3])
-        last = np.flatnonzero(np.r_[polls[1:] != polls[:-1], True])  # newest of each poll
-        out = np.zeros(last.size, FORCE_FIELD)
-        out["sample_ns"] = records["sample_ns"][last]
-        out["write_ns"] = polls[last] + self.forward_ns
-        out["seq"] = self.seq + np.arange(last.size)
-        out["force"] = value[last]
-        out["window"] = window[last]
-        out["flags"] = records["flags"][last]
-        self.seq += last.size
-        return out
+        out = np.empty(records.size, FORCE_FIELD)
+        m = _writes(records, value, window, self.poll_ns, self.forward_ns, self.seq, out)
+        self.seq += m
+        return out[:m]
+
+
+@njit(cache=True)
+def _writes(records: np.ndarray, value: np.ndarray, window: np.ndarray, poll_ns: int,
+            forward_ns: int, seq0: int, out: np.ndarray) -> int:
+    """One write per poll that found records: the newest record's filtered value, written
+    forward_ns after the poll (the first poll at or after its publication)."""
+    m = 0
+    n = records.shape[0]
+    for i in range(n):
+        poll = -(-records[i].publish_ns // poll_ns) * poll_ns
+        if i + 1 < n:
+            nxt = -(-records[i + 1].publish_ns // poll_ns) * poll_ns
+            if nxt == poll:
+                continue
+        out[m].sample_ns = records[i].sample_ns
+        out[m].write_ns = poll + forward_ns
+        out[m].seq = seq0 + m
+        for j in range(3):
+            out[m].force[j] = value[i, j]
+        out[m].window = window[i]
+        out[m].flags = records[i].flags
+        m += 1
+    return m

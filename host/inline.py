@@ -115,10 +115,11 @@ class InlineRig:
         for k in range(n_ticks):
             t_k = k * T
             # 1. servo tick k: the field register as of t_k
-            due = pending_writes["write_ns"] <= t_k
-            if np.any(due):
-                field = pending_writes[due][-1:]
-                pending_writes = pending_writes[~due]
+            if pending_writes.size:
+                n_due = int(np.searchsorted(pending_writes["write_ns"], t_k, "right"))
+                if n_due:
+                    field = pending_writes[n_due - 1:n_due]
+                    pending_writes = pending_writes[n_due:]
             q = plant.resolver.read(plant.q)
             qd = np.rint(plant.qd / self.vel_lsb) * self.vel_lsb if self.vel_lsb > 0 else plant.qd
             f = field[0]
@@ -152,15 +153,20 @@ class InlineRig:
                 if recs.size:
                     sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]),
                          force_records_message(recs))
-                    pending_records = np.concatenate((pending_records, recs))
+                    pending_records = (recs if pending_records.size == 0
+                                       else np.concatenate((pending_records, recs)))
             # 4. host forwards what was published by t_k+1
-            ready = pending_records["publish_ns"] <= t_k + T
-            if np.any(ready):
-                writes = self.host.forward(pending_records[ready])
-                pending_records = pending_records[~ready]
-                if writes.size:
-                    sink(FIELD_CH.topic, int(writes["write_ns"][0]), force_field_message(writes))
-                    pending_writes = np.concatenate((pending_writes, writes))
+            if pending_records.size:
+                # publish times are in order: forward the published prefix
+                n_ready = int(np.searchsorted(pending_records["publish_ns"], t_k + T, "right"))
+                if n_ready:
+                    writes = self.host.forward(pending_records[:n_ready])
+                    pending_records = pending_records[n_ready:]
+                    if writes.size:
+                        sink(FIELD_CH.topic, int(writes["write_ns"][0]),
+                             force_field_message(writes))
+                        pending_writes = (writes if pending_writes.size == 0
+                                          else np.concatenate((pending_writes, writes)))
             if (k + 1) % batch_every == 0 or k + 1 == n_ticks:
                 msg = ticks.take()
                 sink(SERVO_TICK.topic, int(msg["t_ns"][0]), msg)

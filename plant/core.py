@@ -79,10 +79,12 @@ class Plant:
         return out
 
     def _saturated(self, tau: np.ndarray, steps: int) -> np.ndarray:
-        t1, t2 = saturate(float(tau[0]), float(tau[1]), self.arm)
-        if t1 != tau[0] or t2 != tau[1]:
-            self.saturated_steps += steps
-        return np.array([t1, t2])
+        a = self.arm
+        t1, t2 = float(tau[0]), float(tau[1])
+        if abs(t1) <= a.tau_max1 and abs(t2) <= a.tau_max2:
+            return tau
+        self.saturated_steps += steps
+        return np.array(saturate(t1, t2, a))
 
     def advance_to(self, tau: np.ndarray, t_end: float) -> np.ndarray:
         """Integrate up to the plant step nearest t_end."""
