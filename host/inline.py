@@ -112,6 +112,7 @@ class InlineRig:
         batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
         h_ns = to_ns(plant.h)
         steps_per_tick, steps_before_output = T // h_ns, dt // h_ns
+        schedule = sample_times_ns(cfg, 0, n_ticks * T)  # the force DSP's clock, whole run
         for k in range(n_ticks):
             t_k = k * T
             # 1. servo tick k: the field register as of t_k
@@ -144,7 +145,8 @@ class InlineRig:
                 sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "loss"})
             n_touch, n_loss = len(mon.touches), len(mon.losses)
             # 3. force DSP samples in [t_k, t_k+1)
-            times = sample_times_ns(cfg, t_k, t_k + T)
+            i0, i1 = np.searchsorted(schedule, (t_k, t_k + T))
+            times = schedule[i0:i1]
             if times.size:
                 volts = plant.front_end.sample_many(times * 1e-9)
                 counts, sat = self.adc.convert_many(volts)

@@ -65,13 +65,11 @@ BY_TOPIC = {c.topic: c for c in CHANNELS}
 
 def plant_truth_message(records: np.ndarray) -> dict:
     """A /plant/truth batch from plant step records (columns of plant.dynamics)."""
-    f32 = np.float32
+    x = records.T.astype(np.float32)  # one conversion, rows are the columns
     return {
         "t_ns": np.rint(records[:, 0] * 1e9).astype(np.int64),
-        "q1": records[:, 1].astype(f32), "q2": records[:, 2].astype(f32),
-        "qd1": records[:, 3].astype(f32), "qd2": records[:, 4].astype(f32),
-        "f_n": records[:, 7].astype(f32), "f_t": records[:, 8].astype(f32),
-        "pen": records[:, 9].astype(f32),
+        "q1": x[1], "q2": x[2], "qd1": x[3], "qd2": x[4], "f_n": x[7], "f_t": x[8],
+        "pen": x[9],
     }
 
 
