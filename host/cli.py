@@ -237,7 +237,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     d = summary["sample_delay_s"]
     print(f"{summary['experiment']}: mode {summary['mode']}, {summary['control']} control, "
           f"zeta {summary['zeta_m'] * 1e3:.1f} mm, {summary['clock']} clock, "
-          f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.2f} s")
+          f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.2f} s "
+          f"(after {summary['startup_s']:.2f} s of start-up)")
     for key, label, fmt in _RUN_ROWS:
         v = summary[key]
         print(f"  {label:<18} {'-' if v is None else fmt.format(v)}")

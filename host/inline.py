@@ -93,12 +93,22 @@ class InlineRig:
         self.servo = ServoCore(cfg, self.table)
         self.vel_lsb = cfg["servo"]["velocity_lsb_rad_s"]
 
-    def run(self, sink: Sink, progress: Callable[[int, int], None] | None = None) -> dict:
-        """Run every tick of the table; returns run facts for the summary."""
+    def prime(self) -> None:
+        """Load every compiled kernel the run calls (numba loads its cached machine code on
+        a kernel's first call, about 0.6 s in all) on throw-away copies, so the run's
+        wall time measures the run. The copies share no state with this rig."""
+        import copy
+
+        spare = copy.deepcopy(self)
+        spare.run(lambda *_: None, None, ticks=2)
+
+    def run(self, sink: Sink, progress: Callable[[int, int], None] | None = None,
+            ticks: int | None = None) -> dict:
+        """Run every tick of the table (or the first `ticks`); returns run facts."""
         cfg = self.cfg
         T = to_ns(cfg["servo"]["period_s"])
         dt = to_ns(cfg["servo"]["compute_time_s"])
-        n_ticks = len(self.traj)
+        n_ticks = len(self.traj) if ticks is None else ticks
         plant, servo = self.plant, self.servo
         tau_prev = np.zeros(2)
         field = np.zeros(1, FORCE_FIELD)
@@ -194,12 +204,16 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
 
         sink = Batcher(emit, to_ns(LOG_BATCH_S))
         rig = InlineRig(cfg)
+        rig.prime()
+        startup = time.perf_counter() - wall0
         facts = rig.run(sink, progress)
         sink.flush()
     finally:
         if rec is not None:
             rec.close()
-    # wall time from planning to the finished log (process start-up and imports excluded)
-    facts["wall_time_s"] = time.perf_counter() - wall0
+    # start-up: planning, building the cores and loading their compiled kernels; wall
+    # time: the run itself, from the first tick to the finished log
+    facts["startup_s"] = startup
+    facts["wall_time_s"] = time.perf_counter() - wall0 - startup
     facts["trajectory"] = rig.traj
     return messages, facts

@@ -189,7 +189,7 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
         "control": cfg["servo"]["control"], "clock": cfg["run"]["clock"],
         "zeta_m": cfg["plant"]["wall"]["zeta_m"], "seed": cfg["run"]["seed"],
-        "sim_time_s": sim, "wall_time_s": wall,
+        "sim_time_s": sim, "wall_time_s": wall, "startup_s": facts.get("startup_s"),
         "realtime_factor": sim / wall if wall > 0 else None,
         "first_contact_s": first_contact, "switch_s": switch_s,
         "switching_delay_s": (switch_s - first_contact
