@@ -1,0 +1,244 @@
+"""Dual-port RAM on shared memory: the only way the rig's processes talk (DESIGN.md).
+
+One named segment per board, created and unlinked by the launcher. Inside a segment:
+- Register: the latest value, single writer, seqlock (sequence odd while writing). A reader
+  never blocks the writer and never returns a torn value: it retries until it has copied
+  the payload between two equal, even sequence numbers.
+- Ring: fixed slots of a numpy structured dtype, single writer, a monotonically increasing
+  write sequence. Each slot carries the sequence it holds, so a reader that falls behind
+  learns exactly how many records it lost; it never skips one silently.
+- Mailbox: variable-length msgpack records in a byte ring (commands, events, faults).
+No cross-process mutex anywhere: a dead holder would freeze the rig.
+
+Memory ordering: the writer's stores and the reader's loads happen in program order in
+CPython, and x86-64 keeps store-store and load-load order (TSO), which is what a seqlock
+needs. On a weakly ordered CPU (ARM) this needs fences that Python cannot express; the
+rig is specified for x86-64 (see docs). Every synchronisation point is commented.
+"""
+
+from __future__ import annotations
+
+import time
+from multiprocessing import resource_tracker, shared_memory
+
+import msgpack
+import numpy as np
+
+_U64 = np.dtype(np.uint64)
+_ALIGN = 64  # cache line: keep the writer's sequence away from the readers' data
+
+
+def _align(n: int) -> int:
+    return (n + _ALIGN - 1) // _ALIGN * _ALIGN
+
+
+class Segment:
+    """A named shared-memory segment. The launcher creates and unlinks; processes attach.
+
+    Python 3.11's resource tracker registers a segment in every process that attaches and
+    unlinks it when that process exits, which would pull the board out from under the
+    others: attach() unregisters it, so only the creator owns the name."""
+
+    def __init__(self, name: str, size: int = 0, create: bool = False) -> None:
+        self.name = name
+        self.owner = create
+        self.shm = shared_memory.SharedMemory(name=name, create=create, size=size)
+        if not create:
+            resource_tracker.unregister(self.shm._name, "shared_memory")  # noqa: SLF001
+
+    @classmethod
+    def create(cls, name: str, size: int) -> Segment:
+        return cls(name, size, create=True)
+
+    @classmethod
+    def attach(cls, name: str) -> Segment:
+        return cls(name)
+
+    @property
+    def buf(self) -> memoryview:
+        return self.shm.buf
+
+    def close(self) -> None:
+        """Detach this process (views into the buffer must be gone first)."""
+        self.shm.close()
+
+    def unlink(self) -> None:
+        """Remove the name (creator only); safe to call twice."""
+        try:
+            self.shm.unlink()
+        except FileNotFoundError:
+            pass
+
+
+class Register:
+    """Seqlock register of one record of `dtype` at `offset` in a buffer."""
+
+    def __init__(self, buf: memoryview, offset: int, dtype: np.dtype) -> None:
+        self.dtype = np.dtype(dtype)
+        self._seq = np.ndarray((1,), _U64, buf, offset)
+        self._val = np.ndarray((1,), self.dtype, buf, offset + _ALIGN)
+
+    @staticmethod
+    def size(dtype: np.dtype) -> int:
+        return _ALIGN + _align(np.dtype(dtype).itemsize)
+
+    def write(self, value: np.ndarray | np.void) -> None:
+        s = int(self._seq[0])
+        self._seq[0] = s + 1  # sync: odd = writing; readers that see it retry
+        self._val[0] = value
+        self._seq[0] = s + 2  # sync: even again, the payload is whole
+
+    def read(self, timeout_s: float = 1.0) -> tuple[np.void, int]:
+        """(a copy of the value, its sequence number: 0 = never written). Retries while a
+        write is in progress (spinning, then yielding the core); a writer that stays
+        mid-write for timeout_s has died or been stopped: TimeoutError."""
+        deadline = None
+        tries = 0
+        while True:
+            s1 = int(self._seq[0])  # sync: sample the sequence before the payload
+            if not s1 & 1:
+                value = self._val[0].copy()
+                if int(self._seq[0]) == s1:  # sync: unchanged after the copy, not torn
+                    return value, s1 // 2
+            tries += 1
+            if tries > 100:  # the writer may be descheduled mid-write: let it run
+                now = time.monotonic()
+                if deadline is None:
+                    deadline = now + timeout_s
+                elif now > deadline:
+                    raise TimeoutError("register: the writer stayed mid-write "
+                                       f"for {timeout_s} s (dead or stopped?)")
+                time.sleep(1e-5)
+
+
+class Ring:
+    """Single-writer ring of `slots` records of `dtype`."""
+
+    def __init__(self, buf: memoryview, offset: int, dtype: np.dtype, slots: int) -> None:
+        self.dtype = np.dtype(dtype)
+        self.slots = slots
+        self._head = np.ndarray((1,), _U64, buf, offset)  # records ever written
+        stamped = np.dtype([("seq", np.int64), ("rec", self.dtype)])
+        self._slot = np.ndarray((slots,), stamped, buf, offset + _ALIGN)
+
+    @staticmethod
+    def size(dtype: np.dtype, slots: int) -> int:
+        return _ALIGN + _align(slots * (8 + np.dtype(dtype).itemsize))
+
+    @property
+    def written(self) -> int:
+        return int(self._head[0])
+
+    def write(self, records: np.ndarray) -> None:
+        """Append records (any number; a batch larger than the ring keeps its tail)."""
+        recs = np.atleast_1d(records)[-self.slots:]
+        head = int(self._head[0])
+        idx = np.arange(head, head + recs.size) % self.slots
+        self._slot["seq"][idx] = -1  # sync: these slots are being rewritten
+        self._slot["rec"][idx] = recs
+        self._slot["seq"][idx] = np.arange(head, head + recs.size)  # sync: now they hold these
+        self._head[0] = head + recs.size  # sync: publish after the slots are whole
+
+
+class RingReader:
+    """One reader's position in a Ring. `lost` counts records overwritten before it read
+    them; read() returns the rest, in order."""
+
+    def __init__(self, ring: Ring, latest_only: bool = False) -> None:
+        self.ring = ring
+        self.latest_only = latest_only
+        self.next = ring.written if latest_only else 0
+        self.lost = 0
+
+    def read(self, max_records: int | None = None) -> np.ndarray:
+        ring = self.ring
+        head = ring.written  # sync: records below head are whole (or being overwritten)
+        if self.latest_only and head > self.next:
+            self.next = head - 1
+        if head - self.next > ring.slots:  # lapped: these are gone
+            self.lost += head - ring.slots - self.next
+            self.next = head - ring.slots
+        n = head - self.next
+        if max_records is not None:
+            n = min(n, max_records)
+        if n <= 0:
+            return np.empty(0, ring.dtype)
+        want = np.arange(self.next, self.next + n)
+        idx = want % ring.slots
+        recs = ring._slot["rec"][idx]  # noqa: SLF001  copy the records first, then
+        stamps = ring._slot["seq"][idx]  # noqa: SLF001  sync: check no slot was rewritten
+        ok = stamps == want
+        self.lost += int(n - np.count_nonzero(ok))
+        self.next += n
+        return recs[ok]
+
+
+class Mailbox:
+    """Single-writer, single-reader byte ring of msgpack records."""
+
+    _HDR = 4
+
+    def __init__(self, buf: memoryview, offset: int, capacity: int) -> None:
+        self.capacity = capacity
+        self._head = np.ndarray((1,), _U64, buf, offset)  # bytes ever written
+        self._data = np.ndarray((capacity,), np.uint8, buf, offset + _ALIGN)
+        self._pos = 0
+        self.lost = 0
+
+    @staticmethod
+    def size(capacity: int) -> int:
+        return _ALIGN + _align(capacity)
+
+    def _put(self, pos: int, data: bytes) -> None:
+        arr = np.frombuffer(data, np.uint8)
+        i = pos % self.capacity
+        first = min(arr.size, self.capacity - i)
+        self._data[i:i + first] = arr[:first]
+        self._data[:arr.size - first] = arr[first:]
+
+    def _get(self, pos: int, n: int) -> bytes:
+        i = pos % self.capacity
+        first = min(n, self.capacity - i)
+        return bytes(self._data[i:i + first]) + bytes(self._data[:n - first])
+
+    def send(self, obj: object) -> None:
+        payload = msgpack.packb(obj)
+        if len(payload) + self._HDR > self.capacity:
+            raise ValueError(f"mailbox message of {len(payload)} bytes exceeds its capacity")
+        head = int(self._head[0])
+        self._put(head, len(payload).to_bytes(self._HDR, "little") + payload)
+        self._head[0] = head + self._HDR + len(payload)  # sync: publish the whole message
+
+    def receive(self) -> list:
+        """Every message sent since the last call (oldest first)."""
+        head = int(self._head[0])  # sync: bytes below head are whole messages
+        out = []
+        if head - self._pos > self.capacity:  # lapped: drop to the writer's window
+            self.lost += 1
+            self._pos = head  # message boundaries are lost with the bytes
+            return out
+        while self._pos < head:
+            n = int.from_bytes(self._get(self._pos, self._HDR), "little")
+            out.append(msgpack.unpackb(self._get(self._pos + self._HDR, n)))
+            self._pos += self._HDR + n
+        return out
+
+
+def wait_until(predicate, timeout_s: float, spin_s: float = 2e-5,  # noqa: ANN001
+               max_sleep_s: float = 1e-3) -> bool:
+    """Spin briefly, then sleep with a growing back-off (two cores serve five processes: a
+    busy loop would steal the core the writer needs). True when predicate() held."""
+    t0 = time.perf_counter()
+    deadline = t0 + timeout_s
+    while time.perf_counter() - t0 < spin_s:
+        if predicate():
+            return True
+    sleep = 1e-5
+    while True:
+        if predicate():
+            return True
+        now = time.perf_counter()
+        if now >= deadline:
+            return False
+        time.sleep(min(sleep, deadline - now))
+        sleep = min(sleep * 2, max_sleep_s)

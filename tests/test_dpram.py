@@ -1,0 +1,179 @@
+"""DPRAM primitives across real processes: no torn register values, rings that deliver
+every record in order or say exactly how many were lost, msgpack mailboxes, segments that
+outlive an attached child and leave nothing in /dev/shm. Every child has a timeout."""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+import uuid
+
+import numpy as np
+import pytest
+
+from shared.dpram import Mailbox, Register, Ring, RingReader, Segment, wait_until
+
+REC = np.dtype([("a", np.int64), ("b", np.int64), ("c", np.float64), ("pad", np.float64, 5)])
+CTX = mp.get_context("fork")
+
+
+def _name() -> str:
+    return f"rigtest_{uuid.uuid4().hex[:12]}"
+
+
+@pytest.fixture
+def segment():
+    seg = Segment.create(_name(), 1 << 20)
+    yield seg
+    seg.close()
+    seg.unlink()
+    assert not os.path.exists(f"/dev/shm/{seg.name}")
+
+
+def _register_writer(name: str, n: int) -> None:
+    seg = Segment.attach(name)
+    reg = Register(seg.buf, 0, REC)
+    v = np.zeros(1, REC)[0]
+    for i in range(1, n + 1):
+        v["a"], v["b"], v["c"], v["pad"] = i, i, float(i), float(i)
+        reg.write(v)
+    del reg, v
+    seg.close()
+
+
+def _join(p: mp.Process, timeout: float = 30.0) -> None:
+    p.join(timeout)
+    if p.is_alive():
+        p.kill()
+        p.join(5)
+        pytest.fail("child process timed out")
+    assert p.exitcode == 0
+
+
+def test_register_never_returns_a_torn_value(segment):
+    reg = Register(segment.buf, 0, REC)
+    p = CTX.Process(target=_register_writer, args=(segment.name, 200_000))
+    p.start()
+    seen, last = 0, 0
+    deadline = time.monotonic() + 30
+    while p.is_alive() and time.monotonic() < deadline:
+        v, seq = reg.read()
+        if seq:
+            assert v["a"] == v["b"] == v["c"] and np.all(v["pad"] == v["c"])
+            assert v["a"] >= last  # the register only moves forward
+            last = int(v["a"])
+            seen += 1
+    _join(p)
+    v, seq = reg.read()
+    assert v["a"] == 200_000 and seq == 200_000 and seen > 10
+
+
+def test_register_read_of_a_writer_that_died_mid_write_times_out(segment):
+    reg = Register(segment.buf, 0, REC)
+    reg._seq[0] = 7  # noqa: SLF001  the writer was killed between its two stores
+    with pytest.raises(TimeoutError):
+        reg.read(timeout_s=0.05)
+
+
+def _ring_writer(name: str, slots: int, n: int, pause_every: int) -> None:
+    seg = Segment.attach(name)
+    ring = Ring(seg.buf, 0, REC, slots)
+    batch = np.zeros(10, REC)
+    for start in range(0, n, 10):
+        batch["a"] = np.arange(start, start + 10)
+        ring.write(batch)
+        if pause_every and start % pause_every == 0:
+            time.sleep(0.0005)
+    del ring, batch
+    seg.close()
+
+
+def test_ring_delivers_every_record_in_order_across_processes(segment):
+    ring = Ring(segment.buf, 0, REC, 8192)
+    reader = RingReader(ring)
+    p = CTX.Process(target=_ring_writer, args=(segment.name, 8192, 50_000, 1000))
+    p.start()
+    got = []
+    while p.is_alive():  # a reader that keeps up
+        got.append(reader.read())
+        wait_until(lambda: ring.written > reader.next or not p.is_alive(), 5)
+    _join(p)
+    got.append(reader.read())
+    values = np.concatenate(got)["a"]
+    np.testing.assert_array_equal(values, np.arange(50_000))
+    assert reader.lost == 0
+
+
+def test_slow_reader_is_told_exactly_how_many_records_it_lost(segment):
+    ring = Ring(segment.buf, 0, REC, 256)
+    reader = RingReader(ring)
+    p = CTX.Process(target=_ring_writer, args=(segment.name, 256, 20_000, 0))
+    p.start()
+    got = []
+    while p.is_alive():
+        got.append(reader.read(max_records=50))
+        time.sleep(0.001)  # deliberately slow
+    _join(p)
+    got.append(reader.read())
+    values = np.concatenate(got)["a"]
+    assert np.all(np.diff(values) > 0)  # in order, never duplicated
+    assert reader.lost > 0
+    assert values.size + reader.lost == 20_000  # every record read or counted lost
+
+
+def test_latest_only_reader_skips_to_the_newest(segment):
+    ring = Ring(segment.buf, 0, REC, 64)
+    batch = np.zeros(10, REC)
+    batch["a"] = np.arange(10)
+    ring.write(batch)
+    r = RingReader(ring, latest_only=True)
+    ring.write(batch)
+    assert r.read()["a"].tolist() == [9]
+
+
+def _mail_writer(name: str, n: int) -> None:
+    seg = Segment.attach(name)
+    box = Mailbox(seg.buf, 0, 4096)
+    for i in range(n):
+        box.send({"cmd": "rate", "hz": 1000 + i, "note": "x" * (i % 50)})
+        time.sleep(0.0001)
+    del box
+    seg.close()
+
+
+def test_mailbox_carries_msgpack_records_across_the_wrap(segment):
+    box = Mailbox(segment.buf, 0, 4096)
+    p = CTX.Process(target=_mail_writer, args=(segment.name, 2000))
+    p.start()
+    got = []
+    while p.is_alive() or not got or got[-1]["hz"] != 2999:
+        got.extend(box.receive())
+        time.sleep(0.0002)
+        if not p.is_alive() and len(got) >= 2000:
+            break
+    _join(p)
+    got.extend(box.receive())
+    assert [m["hz"] for m in got] == list(range(1000, 3000)) and box.lost == 0
+    assert got[7]["note"] == "x" * 7
+
+
+def _attach_and_exit(name: str) -> None:
+    seg = Segment.attach(name)
+    seg.buf[0] = 42
+    seg.close()
+
+
+def test_an_attached_child_exiting_does_not_unlink_the_board(segment):
+    p = CTX.Process(target=_attach_and_exit, args=(segment.name,))
+    p.start()
+    _join(p)
+    assert os.path.exists(f"/dev/shm/{segment.name}") and segment.buf[0] == 42
+
+
+def test_wait_until_blocks_without_spinning_and_times_out():
+    t0 = time.process_time()
+    w0 = time.monotonic()
+    assert not wait_until(lambda: False, 0.2)
+    assert time.monotonic() - w0 >= 0.2
+    assert time.process_time() - t0 < 0.1  # it slept, it did not burn the core
