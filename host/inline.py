@@ -100,6 +100,7 @@ class InlineRig:
         import copy
 
         spare = copy.deepcopy(self)
+        spare.servo.prime()
         spare.run(lambda *_: None, None, ticks=2)
 
     def run(self, sink: Sink, progress: Callable[[int, int], None] | None = None,

@@ -127,6 +127,19 @@ class ServoCore:
             "xi_hat": self.xi_hat, "e_vfn": self.e_vfn, "fault": self.fault,
         }
 
+    def prime(self) -> None:
+        """Call every compiled kernel once on the first table row (numba loads, or on a
+        fresh checkout compiles, a kernel on its first call; the run should not pay that
+        mid-task). No state changes."""
+        t, g = self.table, self.gains
+        q, qd, qdd = t["q"][0], t["qd"][0], t["qdd"][0]
+        motion_law(q, qd, q, qd, qdd, self.beta_hat, g.fv, g.lam, g.adapt)
+        transition_law(q, qd, q, qd, qdd, self.beta_hat, g.fv, g.lam, g.lambda_tn,
+                       g.sign_boundary, self.surface.geom, self.l1, self.l2)
+        hybrid_law(q, qd, q, qd, qdd, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f,
+                   self.surface.geom, self.l1, self.l2, 0.0, 0.0, 0.0, self.xi_hat, -1.0)
+        self.modifier.prime()
+
     def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
         if self.fault != FAULT_NONE:
             return

@@ -110,6 +110,10 @@ class Modifier:
                            plan.qdd + wdd * self._dq)
         return plan
 
+    def prime(self) -> None:
+        """Compile/load the surface-to-joint kernel (see ServoCore.prime)."""
+        self._cartesian(float(self.table["surf"][0, 0]), 0.05, 0.0, 0.0, 0.0, 0.0)
+
     def desired_at_leave_end(self, k: int) -> np.ndarray:
         t = self.table
         s, sd, sdd, u, ud, udd = t["surf"][k]
