@@ -16,7 +16,7 @@ from numba import njit
 
 from plant.contact import ContactParams, contact_force
 from shared.arm import ArmParams, friction_terms, jacobian_terms, tip_terms
-from shared.surface import Surface
+from shared.surface import Surface, surface_frame
 
 # Columns of one integrated step's record.
 T, Q1, Q2, QD1, QD2, FX, FY, FN, FT, PEN = range(10)
@@ -78,15 +78,20 @@ def _substeps(q1: float, q2: float, qd1: float, qd2: float, t: float, h: float,
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
     _, _, _, _, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
     speed = math.hypot(vx, vy)
-    # the deepest the tip can be by the end of the step
-    d = max(pen, 0.0) + h * speed
     if pen + h * speed <= 0.0:
         return 1
-    # local spring rate and damping of the Hunt-Crossley force there, against the lightest
-    # mass the tip can present (arm.min_tip_mass, a lower bound over the workspace)
+    d = max(pen, 0.0) + h * speed  # the deepest the tip can be by the end of the step
+    # the tip's effective mass along the normal here, 1 / (n^T J M^-1 J^T n)
+    _, nx, ny, _, _, _ = surface_frame(x, y, surf)
+    c2 = math.cos(q2)
+    m11, m12, m22 = arm.p1 + 2.0 * arm.p3 * c2, arm.p2 + arm.p3 * c2, arm.p2
+    det = m11 * m22 - m12 * m12
+    v1, v2 = j11 * nx + j21 * ny, j12 * nx + j22 * ny  # J^T n
+    m_n = det / (m22 * v1 * v1 - 2.0 * m12 * v1 * v2 + m11 * v2 * v2)
+    # local spring rate and damping of the Hunt-Crossley force at that depth and speed
     k_loc = cp.stiffness * cp.exponent * d ** (cp.exponent - 1.0) * (1.0 + cp.damping * speed)
     b_loc = cp.stiffness * cp.damping * d**cp.exponent
-    rate = math.sqrt(k_loc / arm.min_tip_mass) + b_loc / arm.min_tip_mass
+    rate = math.sqrt(k_loc / m_n) + b_loc / m_n
     return max(1, min(4096, int(math.ceil(h * rate))))
 
 
@@ -119,9 +124,9 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
         else:
             tau1, tau2 = tau_b[0], tau_b[1]
         # Deep, fast penetration makes the contact (spring and Hunt-Crossley damping)
-        # stiffer than one step can follow: split the step so h_sub * (omega + b/m) <= 1,
-        # well inside RK4's stability region. In ordinary contact this is one substep, so
-        # results are those of the fixed step.
+        # stiffer than one step can follow: split the step so h_sub * (omega + b/m_n) <= 1
+        # with m_n the tip's effective mass along the normal, well inside RK4's stability
+        # region. In ordinary contact this is one substep: the fixed step's results.
         n_sub = _substeps(q1, q2, qd1, qd2, t, h, arm, cp, surf, bpos, bh, bw)
         hs = h / n_sub
         for j in range(n_sub):

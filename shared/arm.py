@@ -33,17 +33,6 @@ class ArmParams(NamedTuple):
     smoothing: float
     tau_max1: float
     tau_max2: float
-    min_tip_mass: float
-
-
-def min_tip_mass(p1: float, p2: float, p3: float, l1: float, l2: float) -> float:
-    """A lower bound on the tip's effective mass in any direction and posture: the
-    smallest eigenvalue of M over q2, divided by the largest |J|^2 = (l1 + l2)^2."""
-    q2 = np.linspace(-math.pi, math.pi, 361)
-    m11, m12, m22 = p1 + 2 * p3 * np.cos(q2), p2 + p3 * np.cos(q2), p2
-    tr, det = m11 + m22, m11 * m22 - m12**2
-    lam_min = float(np.min(tr / 2 - np.sqrt(tr**2 / 4 - det)))
-    return lam_min / (l1 + l2) ** 2
 
 
 def arm_params(cfg: dict) -> ArmParams:
@@ -53,7 +42,6 @@ def arm_params(cfg: dict) -> ArmParams:
         a["p1"], a["p2"], a["p3"], a["l1"], a["l2"],
         f["viscous"][0], f["viscous"][1], f["coulomb"][0], f["coulomb"][1],
         f["smoothing_rad_s"], m["torque_limit"][0], m["torque_limit"][1],
-        min_tip_mass(a["p1"], a["p2"], a["p3"], a["l1"], a["l2"]),
     )
 
 
