@@ -111,8 +111,12 @@ class Modifier:
         return plan
 
     def prime(self) -> None:
-        """Compile/load the surface-to-joint kernel (see ServoCore.prime)."""
-        self._cartesian(float(self.table["surf"][0, 0]), 0.05, 0.0, 0.0, 0.0, 0.0)
+        """Compile/load the surface-to-joint kernel (see ServoCore.prime) on the first
+        planned contact row; a task without one never calls it."""
+        rows = np.flatnonzero(self.table["phase"] == CONTACT)
+        if rows.size:
+            s, sd, sdd, u, ud, udd = self.table["surf"][rows[0]]
+            self._cartesian(s, u, sd, ud, sdd, udd)
 
     def desired_at_leave_end(self, k: int) -> np.ndarray:
         t = self.table
