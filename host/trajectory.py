@@ -114,6 +114,11 @@ class _Builder:
         self.surf_rows: list[np.ndarray] = []
         self.t_end = 0.0
 
+    def whole(self, T: float) -> float:
+        """T rounded to whole servo ticks: segments must join on a tick, or the sampled
+        path would jump where one ends and the next begins."""
+        return max(1, int(round(T / self.period))) * self.period
+
     def _times(self, T: float) -> np.ndarray:
         k0 = int(round(self.t_end / self.period))
         k1 = int(round((self.t_end + T) / self.period))
@@ -122,6 +127,7 @@ class _Builder:
     def joint(self, q0: np.ndarray, q1: np.ndarray, T: float, phase: int, force: float = 0.0
               ) -> None:
         """Rest-to-rest quintic in joint space."""
+        T = self.whole(T)
         tau = self._times(T)
         self.surf_rows.append(np.zeros((tau.size, 6)))
         z = np.zeros(2)
@@ -188,7 +194,7 @@ def _contact_task(cfg: dict) -> Trajectory:
     speed = task["speed"]
     v_c = g["speed_low_mps"] if speed == "low" else g["speed_high_mps"]
     scale = 1.0 if speed == "low" else g["high_speed_time_scale"]
-    T_cd, T_da, T_ab, T_be, T_ec = (x * scale for x in g["segment_times_s"])
+    T_cd, T_da, T_ab, T_be, T_ec = (b.whole(x * scale) for x in g["segment_times_s"])
     length = v_c * T_ab
     s_a = g["contact_centre_m"] - length / 2 + (math.pi * sc.R if cyl else 0.0)
     s_b = s_a + length
@@ -219,7 +225,7 @@ def _contact_task(cfg: dict) -> Trajectory:
     # On A-B the plan presses the believed surface by preload_depth_m (reached over
     # preload_s): at zeta = 0 the position loop then makes real contact, so the transition
     # logic sees an impact; the tangential motion stays at v_c throughout.
-    depth, T_pre = g["preload_depth_m"], min(g["preload_s"] * scale, T_ab / 2)
+    depth, T_pre = g["preload_depth_m"], b.whole(min(g["preload_s"] * scale, T_ab / 2))
     s_pre = s_a + v_c * T_pre
     seg(T_pre, s_a, v_c, s_pre, v_c, 0.0, -depth, CONTACT, f_d)
     seg(T_ab - T_pre, s_pre, v_c, s_b, v_c, -depth, -depth, CONTACT, f_d)
@@ -251,7 +257,7 @@ def _free_motion_2(cfg: dict) -> Trajectory:
     """A circle in Cartesian space, its angle a rest-to-rest quintic (speed rises and falls)."""
     f = cfg["task"]["free2"]
     b = _Builder(cfg)
-    T = f["period_s"]
+    T = b.whole(f["period_s"])
     tau = b._times(T)
     th, thd, thdd = (x[:, 0] for x in quintic(tau, T, 0.0, 0.0, 0.0, 2 * math.pi, 0.0, 0.0))
     c, R = np.array(f["center_m"]), f["radius_m"]
