@@ -122,17 +122,21 @@ def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndar
 
 
 @njit(cache=True)
-def _interpolate(ts: np.ndarray, vs: np.ndarray, times: np.ndarray, out: np.ndarray) -> None:
-    """Linear interpolation of the rows of vs (at sorted times ts) at sorted times."""
-    j = 1
+def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
+                 out: np.ndarray) -> None:
+    """Linear interpolation in a ring of per-step rows: row k holds step k (mod len).
+    Plant steps are uniform, so the two rows around t are found by division."""
+    n = ring.shape[0]
     for i in range(times.shape[0]):
-        t = times[i]
-        while j < ts.shape[0] - 1 and ts[j] < t:
-            j += 1
-        a = (t - ts[j - 1]) / (ts[j] - ts[j - 1])
-        a = min(max(a, 0.0), 1.0)
-        for c in range(vs.shape[1]):
-            out[i, c] = (1.0 - a) * vs[j - 1, c] + a * vs[j, c]
+        x = times[i] / h
+        k = int(math.floor(x))
+        if k >= last_step:
+            k, a = last_step - 1, 1.0
+        else:
+            a = x - k
+        r0, r1 = ring[k % n], ring[(k + 1) % n]
+        for c in range(ring.shape[1]):
+            out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
 
 
 @njit(cache=True)
@@ -164,10 +168,12 @@ class AnalogFrontEnd:
         self.lp = butterworth2(s["analog_cutoff_hz"], 1.0 / self.params.step)
         self._state = np.zeros((N_GAUGES, 2))
         self._primed = False
-        self._t = np.empty(0)
-        self._v = np.empty((0, N_GAUGES))
-        # How much signal history sample() can reach back into: two servo periods.
-        self._keep = max(4, int(round(2 * cfg["servo"]["period_s"] / self.params.step)) + 2)
+        # The recent past, one row per plant step (step k in row k mod len): the DSP can
+        # sample anywhere in the last two servo periods.
+        keep = max(4, int(round(2 * cfg["servo"]["period_s"] / self.params.step)) + 2)
+        self._ring = np.zeros((keep, N_GAUGES))
+        self._first = 0  # first step ever recorded
+        self._next = 0   # step after the newest
 
     def process(self, records: np.ndarray) -> np.ndarray:
         """Filter one chunk of plant records into bridge voltages (n, 6) and keep them
@@ -175,30 +181,35 @@ class AnalogFrontEnd:
         out = np.empty((records.shape[0], N_GAUGES))
         analog_chunk(records, self.params, self.gauge_of_wrench, self.bias, self.drift,
                      self.lp, self._state, self._primed, out)
+        step0 = int(round(records[0, T] / self.params.step))
+        if not self._primed:
+            self._first = step0
         self._primed = True
-        # Keep the recent past so the DSP can sample anywhere in the last keep_s.
-        self._t = np.concatenate((self._t, records[:, T]))[-self._keep:]
-        self._v = np.concatenate((self._v, out))[-self._keep:]
+        n, keep = out.shape[0], self._ring.shape[0]
+        rows = np.arange(step0, step0 + n) % keep
+        self._ring[rows[-keep:]] = out[-keep:]
+        self._next = step0 + n
         return out
 
     def span(self) -> tuple[float, float]:
         """The time span sample() can answer for."""
-        return float(self._t[0]), float(self._t[-1])
+        first = max(self._first, self._next - self._ring.shape[0])
+        return first * self.params.step, (self._next - 1) * self.params.step
 
     def sample(self, t: float) -> np.ndarray:
         """Bridge voltages at time t (linear interpolation between plant steps)."""
         return self.sample_many(np.array([t]))[0]
 
     def sample_many(self, times: np.ndarray) -> np.ndarray:
-        """Bridge voltages (n, 6) at the given times (s)."""
-        ts = self._t
+        """Bridge voltages (n, 6) at the given times (s), in time order."""
         if times.size == 0:
             return np.empty((0, N_GAUGES))
-        if ts.size < 2 or times[0] < ts[0] - 1e-12 or times[-1] > ts[-1] + 1e-12:
+        lo, hi = self.span()
+        if self._next == 0 or times[0] < lo - 1e-12 or times[-1] > hi + 1e-12:
             raise ValueError(f"sensor sampled at {times[0]:.6f}..{times[-1]:.6f} s "
                              f"outside the integrated span")
         out = np.empty((times.size, N_GAUGES))
-        _interpolate(ts, self._v, times, out)
+        _interpolate(self._ring, self.params.step, self._next - 1, times, out)
         return out
 
     def temperature(self, t: float) -> float:
