@@ -69,17 +69,16 @@ def _rk4(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
 
 
 @njit(cache=True)
-def _substeps(q1: float, q2: float, qd1: float, qd2: float, t: float, h: float,
-              arm: ArmParams, cp: ContactParams, surf: Surface,
-              bpos: np.ndarray, bh: np.ndarray, bw: float) -> int:
-    """How many RK4 substeps the contact's local stiffness needs this step."""
+def _substeps(q1: float, q2: float, qd1: float, qd2: float, pen: float, h: float,
+              arm: ArmParams, cp: ContactParams, surf: Surface) -> int:
+    """How many RK4 substeps the contact's local stiffness needs for a step starting at
+    state (q, qd) with penetration pen."""
     j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
-    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
-    _, _, _, _, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
     speed = math.hypot(vx, vy)
     if pen + h * speed <= 0.0:
         return 1
+    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
     d = max(pen, 0.0) + h * speed  # the deepest the tip can be by the end of the step
     # the tip's effective mass along the normal here, 1 / (n^T J M^-1 J^T n)
     _, nx, ny, _, _, _ = surface_frame(x, y, surf)
@@ -127,7 +126,14 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
         # stiffer than one step can follow: split the step so h_sub * (omega + b/m_n) <= 1
         # with m_n the tip's effective mass along the normal, well inside RK4's stability
         # region. In ordinary contact this is one substep: the fixed step's results.
-        n_sub = _substeps(q1, q2, qd1, qd2, t, h, arm, cp, surf, bpos, bh, bw)
+        if k == 0:
+            x, y = tip_terms(q1, q2, arm.l1, arm.l2)
+            j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
+            pen = contact_force(x, y, j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2, t, surf,
+                                cp, bpos, bh, bw)[4]
+        else:
+            pen = out[k - 1, PEN]  # the previous step's record is this step's start
+        n_sub = _substeps(q1, q2, qd1, qd2, pen, h, arm, cp, surf)
         hs = h / n_sub
         for j in range(n_sub):
             ts = t + j * hs
