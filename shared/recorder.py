@@ -7,6 +7,8 @@ virtual run and an inline run of the same config write identical messages."""
 from __future__ import annotations
 
 import json
+import queue
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -28,12 +30,18 @@ def _default(obj: object) -> object:
 
 
 class Recorder:
-    """Open with a path, write(topic, time_ns, message), close() (also on error)."""
+    """Open with a path, write(topic, time_ns, message), close() (also on error).
+
+    Messages are serialised in the caller's thread and handed to a writer thread, which
+    owns the MCAP writer: chunk compression (zstd releases the GIL) overlaps the rig's
+    work on the second core. close() drains the queue and finishes the file."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._f = self.path.open("wb")
         self._w = Writer(self._f, compression=CompressionType.ZSTD)
+        self._q: queue.Queue = queue.Queue(maxsize=256)
+        self._error: BaseException | None = None
         self._w.start(profile="", library="dpram-rig")
         self._ids: dict[str, int] = {}
         self._seq: dict[str, int] = {}
@@ -45,18 +53,42 @@ class Recorder:
                                                            schema_id=sid)
             self._seq[ch.topic] = 0
         self.closed = False
+        self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
+        self._thread.start()
+
+    def _drain(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    self._w.add_message(**item)
+                except BaseException as e:  # noqa: BLE001 - reported by close()
+                    self._error = e
 
     def write(self, topic: str, time_ns: int, message: dict) -> None:
-        self._w.add_message(channel_id=self._ids[topic], log_time=int(time_ns),
-                            publish_time=int(time_ns), sequence=self._seq[topic],
-                            data=orjson.dumps(message, default=_default, option=_OPTS))
+        if self._error is not None:
+            raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
+        data = orjson.dumps(message, default=_default, option=_OPTS)
+        self._q.put({"channel_id": self._ids[topic], "log_time": int(time_ns),
+                     "publish_time": int(time_ns), "sequence": self._seq[topic], "data": data})
         self._seq[topic] += 1
 
     def close(self) -> None:
-        if not self.closed:
-            self.closed = True
-            self._w.finish()
+        """Drain the queue, finish the file (summary, CRCs) and close it; idempotent."""
+        if self.closed:
+            return
+        self.closed = True
+        self._q.put(None)
+        self._thread.join()
+        try:
+            if self._error is None:
+                self._w.finish()
+        finally:
             self._f.close()
+        if self._error is not None:
+            raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
 
     def __enter__(self) -> Recorder:
         return self
