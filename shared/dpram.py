@@ -174,15 +174,20 @@ class RingReader:
 
 
 class Mailbox:
-    """Single-writer, single-reader byte ring of msgpack records."""
+    """Single-writer, single-reader byte ring of msgpack records.
+
+    The reader publishes how far it has read (tail), so a writer that must not lose
+    anything (telemetry under the virtual clock) can wait for room; a writer that must
+    never wait (commands, faults) sends anyway and a lapped reader counts the loss."""
 
     _HDR = 4
 
     def __init__(self, buf: memoryview, offset: int, capacity: int) -> None:
         self.capacity = capacity
-        self._head = np.ndarray((1,), _U64, buf, offset)  # bytes ever written
+        self._head = np.ndarray((1,), _U64, buf, offset)  # bytes ever written (writer)
+        self._tail = np.ndarray((1,), _U64, buf, offset + 8)  # bytes ever read (reader)
         self._data = np.ndarray((capacity,), np.uint8, buf, offset + _ALIGN)
-        self._pos = 0
+        self._pos = int(self._tail[0])
         self.lost = 0
 
     @staticmethod
@@ -201,13 +206,24 @@ class Mailbox:
         first = min(n, self.capacity - i)
         return bytes(self._data[i:i + first]) + bytes(self._data[:n - first])
 
-    def send(self, obj: object) -> None:
-        payload = msgpack.packb(obj)
-        if len(payload) + self._HDR > self.capacity:
+    def free(self) -> int:
+        """Bytes the writer can send without overwriting unread ones."""
+        return self.capacity - (int(self._head[0]) - int(self._tail[0]))  # sync: reader's tail
+
+    def send(self, obj: object, wait_s: float | None = None) -> bool:
+        """Send one record. With wait_s, wait up to that long for room (False if there
+        was none: the reader is gone or stuck); without, never wait."""
+        payload = msgpack.packb(obj, default=_pack_default)
+        need = len(payload) + self._HDR
+        if need > self.capacity:
             raise ValueError(f"mailbox message of {len(payload)} bytes exceeds its capacity")
+        if wait_s is not None and self.free() < need:
+            if not wait_until(lambda: self.free() >= need, wait_s):
+                return False
         head = int(self._head[0])
         self._put(head, len(payload).to_bytes(self._HDR, "little") + payload)
-        self._head[0] = head + self._HDR + len(payload)  # sync: publish the whole message
+        self._head[0] = head + need  # sync: publish the whole message
+        return True
 
     def receive(self) -> list:
         """Every message sent since the last call (oldest first)."""
@@ -216,12 +232,37 @@ class Mailbox:
         if head - self._pos > self.capacity:  # lapped: drop to the writer's window
             self.lost += 1
             self._pos = head  # message boundaries are lost with the bytes
+            self._tail[0] = head
             return out
         while self._pos < head:
             n = int.from_bytes(self._get(self._pos, self._HDR), "little")
-            out.append(msgpack.unpackb(self._get(self._pos + self._HDR, n)))
+            out.append(msgpack.unpackb(self._get(self._pos + self._HDR, n),
+                                       ext_hook=_unpack_ext))
             self._pos += self._HDR + n
+        self._tail[0] = self._pos  # sync: the writer may reuse these bytes now
         return out
+
+
+_ND_EXT = 1  # msgpack extension code of a numpy array
+
+
+def _pack_default(obj: object) -> object:
+    """numpy arrays travel as (dtype, shape, raw bytes), so they arrive bit-identical and
+    serialise to the same JSON as the sender's; numpy scalars as Python numbers."""
+    if isinstance(obj, np.ndarray):
+        arr = np.ascontiguousarray(obj)
+        return msgpack.ExtType(_ND_EXT, msgpack.packb(
+            [arr.dtype.str, list(arr.shape), arr.tobytes()]))
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot send a {type(obj).__name__} through a mailbox")
+
+
+def _unpack_ext(code: int, data: bytes) -> object:
+    if code != _ND_EXT:
+        return msgpack.ExtType(code, data)
+    dtype, shape, raw = msgpack.unpackb(data)
+    return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape).copy()
 
 
 def wait_until(predicate, timeout_s: float, spin_s: float = 2e-5,  # noqa: ANN001

@@ -177,3 +177,49 @@ def test_wait_until_blocks_without_spinning_and_times_out():
     assert not wait_until(lambda: False, 0.2)
     assert time.monotonic() - w0 >= 0.2
     assert time.process_time() - t0 < 0.1  # it slept, it did not burn the core
+
+
+def test_mailbox_carries_numpy_arrays_bit_identical(segment):
+    import orjson
+
+    box = Mailbox(segment.buf, 0, 1 << 16)
+    msg = {"t_ns": np.arange(5, dtype=np.int64), "f_n": np.linspace(0, 1, 5).astype(np.float32),
+           "q": np.random.default_rng(1).normal(size=5), "kind": "touch", "n": np.int64(3)}
+    box.send(msg)
+    (got,) = box.receive()
+    for k in ("t_ns", "f_n", "q"):
+        assert got[k].dtype == msg[k].dtype
+        np.testing.assert_array_equal(got[k], msg[k])
+    opt = orjson.OPT_SERIALIZE_NUMPY
+    assert orjson.dumps(got, option=opt) == orjson.dumps({**msg, "n": 3}, option=opt)
+
+
+def _fast_writer(name: str, n: int) -> None:
+    seg = Segment.attach(name)
+    box = Mailbox(seg.buf, 0, 1024)
+    for i in range(n):
+        assert box.send({"i": i, "pad": b"x" * 100}, wait_s=10.0)
+    del box
+    seg.close()
+
+
+def test_mailbox_writer_that_waits_for_room_loses_nothing(segment):
+    box = Mailbox(segment.buf, 0, 1024)  # room for about 9 messages
+    p = CTX.Process(target=_fast_writer, args=(segment.name, 3000))
+    p.start()
+    got = []
+    while p.is_alive() or len(got) < 3000:
+        got.extend(m["i"] for m in box.receive())
+        if not p.is_alive() and len(got) < 3000:
+            got.extend(m["i"] for m in box.receive())
+            break
+        time.sleep(0.0005)  # a slow reader
+    _join(p)
+    assert got == list(range(3000)) and box.lost == 0
+
+
+def test_mailbox_writer_gives_up_when_the_reader_is_gone(segment):
+    box = Mailbox(segment.buf, 0, 256)
+    while box.send({"pad": b"x" * 50}, wait_s=0.0):
+        pass
+    assert not box.send({"pad": b"x" * 50}, wait_s=0.05)
