@@ -265,10 +265,30 @@ def _unpack_ext(code: int, data: bytes) -> object:
     return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape).copy()
 
 
-def wait_until(predicate, timeout_s: float, spin_s: float = 2e-5,  # noqa: ANN001
-               max_sleep_s: float = 1e-3) -> bool:
-    """Spin briefly, then sleep with a growing back-off (two cores serve five processes: a
-    busy loop would steal the core the writer needs). True when predicate() held."""
+class Doorbell:
+    """A wake-up for one waiting process: the producer rings after it publishes, the
+    consumer blocks on it instead of polling. A POSIX semaphore, not a lock: it has no
+    holder, so a process that dies cannot leave it held; a missed or extra ring only costs
+    the waiter one more look at the data it waits for. Create it in the launcher, before
+    the processes start, and hand it to both ends."""
+
+    def __init__(self, ctx=None) -> None:  # noqa: ANN001
+        import multiprocessing as mp
+
+        self._sem = (ctx or mp).Semaphore(0)
+
+    def ring(self) -> None:
+        self._sem.release()
+
+    def wait(self, timeout_s: float) -> bool:
+        return self._sem.acquire(timeout=timeout_s)
+
+
+def wait_until(predicate, timeout_s: float, bell: Doorbell | None = None,  # noqa: ANN001
+               spin_s: float = 2e-5, max_sleep_s: float = 1e-3) -> bool:
+    """Spin briefly, then block: on the doorbell if there is one (the producer rings it),
+    else sleep with a growing back-off (two cores serve five processes: a busy loop would
+    steal the core the writer needs). True when predicate() held."""
     t0 = time.perf_counter()
     deadline = t0 + timeout_s
     while time.perf_counter() - t0 < spin_s:
@@ -281,5 +301,8 @@ def wait_until(predicate, timeout_s: float, spin_s: float = 2e-5,  # noqa: ANN00
         now = time.perf_counter()
         if now >= deadline:
             return False
-        time.sleep(min(sleep, deadline - now))
-        sleep = min(sleep * 2, max_sleep_s)
+        if bell is not None:
+            bell.wait(min(max_sleep_s * 10, deadline - now))  # a ring, or look again
+        else:
+            time.sleep(min(sleep, deadline - now))
+            sleep = min(sleep * 2, max_sleep_s)

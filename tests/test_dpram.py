@@ -223,3 +223,67 @@ def test_mailbox_writer_gives_up_when_the_reader_is_gone(segment):
     while box.send({"pad": b"x" * 50}, wait_s=0.0):
         pass
     assert not box.send({"pad": b"x" * 50}, wait_s=0.05)
+
+
+BOARD = None
+
+
+def _board_parts():
+    from shared.board import MailboxSpec, RegisterSpec, RingSpec
+
+    return (RegisterSpec("watermark", np.dtype(np.int64)), RingSpec("records", REC, 128),
+            MailboxSpec("commands", 4096))
+
+
+def _board_child(name: str, bell) -> None:
+    from shared.board import Board
+
+    b = Board.attach(name, _board_parts())
+    batch = np.zeros(3, REC)
+    batch["a"] = [1, 2, 3]
+    b.records.write(batch)
+    b.commands.send({"cmd": "bias"})
+    b.watermark.write(np.int64(3_000_000))
+    bell.ring()
+    b.close()
+
+
+def test_a_board_laid_out_once_is_found_the_same_by_an_attached_process():
+    from shared.board import Board
+    from shared.dpram import Doorbell
+
+    b = Board.create(_name(), _board_parts())
+    try:
+        bell = Doorbell(CTX)
+        reader = RingReader(b.records)
+        p = CTX.Process(target=_board_child, args=(b.segment.name, bell))
+        p.start()
+        assert wait_until(lambda: b.watermark.read()[1] > 0, 20, bell=bell)
+        _join(p)
+        assert int(b.watermark.read()[0]) == 3_000_000
+        assert reader.read()["a"].tolist() == [1, 2, 3]
+        assert b.commands.receive() == [{"cmd": "bias"}]
+    finally:
+        b.close()
+        b.unlink()
+    assert not os.path.exists(f"/dev/shm/{b.segment.name}")
+
+
+def test_doorbell_wakes_a_blocked_waiter_quickly():
+    from shared.dpram import Doorbell
+
+    bell = Doorbell(CTX)
+    flag = CTX.Value("i", 0)
+
+    def ring_later() -> None:
+        time.sleep(0.05)
+        flag.value = 1
+        bell.ring()
+
+    p = CTX.Process(target=ring_later)
+    t0 = time.monotonic()
+    p.start()
+    assert wait_until(lambda: flag.value == 1, 10, bell=bell)
+    waited = time.monotonic() - t0
+    _join(p)
+    assert 0.04 < waited < 2.0
