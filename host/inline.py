@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
+from force_dsp.adc import Adc
 from force_dsp.core import ForceDspCore, sample_times_ns
 from host.forwarding import ForwarderCore
 from host.trajectory import generate
 from plant.core import Plant
-from plant.sensor import Adc
 from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
 from servo_dsp.supervisor import LAW_NAMES
 from shared.config import ConfigError

@@ -4,10 +4,11 @@ Six strain-gauge bridges see the wrench on the tool: the contact reaction, the t
 weight and the shaking of the air vane motor's unbalance (1x and 2x shaft speed). Each
 bridge adds its offset, a temperature drift and electrical noise, then goes through a
 2nd-order Butterworth anti-alias low-pass. The force DSP samples these voltages (at any
-instant: linear interpolation between plant steps) through a 12-bit ADC.
+instant: linear interpolation between plant steps) through its 12-bit ADC.
 
 Noise therefore appears for physical reasons: the tool lines are real vibration; what the
-DSP sees of them depends on its sampling rate (aliasing); the ADC adds quantisation.
+DSP sees of them depends on its sampling rate (aliasing); its ADC (force_dsp/adc.py)
+adds quantisation.
 """
 
 from __future__ import annotations
@@ -139,21 +140,6 @@ def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
             out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
 
 
-@njit(cache=True)
-def _quantise(volts: np.ndarray, lsb: float, lo: int, hi: int, counts: np.ndarray,
-              saturated: np.ndarray) -> None:
-    for i in range(volts.shape[0]):
-        sat = False
-        for c in range(volts.shape[1]):
-            r = np.rint(volts[i, c] / lsb)
-            if r < lo:
-                r, sat = lo, True
-            elif r > hi:
-                r, sat = hi, True
-            counts[i, c] = np.int32(r)
-        saturated[i] = sat
-
-
 class AnalogFrontEnd:
     """The six bridge signals as continuous voltages the force DSP can sample at any time
     within the recent span the plant has integrated (the last two servo periods)."""
@@ -220,36 +206,3 @@ class AnalogFrontEnd:
         """The temperature channel at the given times, degC."""
         p = self.params
         return p.ambient + p.warmup_rise * (1.0 - np.exp(-times / p.warmup_tau))
-
-
-class Adc:
-    """A bipolar ADC: volts in, integer counts out, with the saturation the sensor DSP's
-    check looks for."""
-
-    def __init__(self, bits: int, range_v: float) -> None:
-        self.bits = bits
-        self.range_v = range_v
-        self.lsb = 2.0 * range_v / 2**bits
-        self.lo, self.hi = -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
-
-    @classmethod
-    def from_config(cls, cfg: dict) -> Adc:
-        s = cfg["plant"]["sensor"]
-        return cls(s["adc_bits"], s["adc_range_v"])
-
-    def convert(self, volts: np.ndarray) -> tuple[np.ndarray, bool]:
-        """(counts, saturated): counts rounded to the nearest code, clipped to the range."""
-        raw = np.rint(np.asarray(volts) / self.lsb)
-        counts = np.clip(raw, self.lo, self.hi).astype(np.int32)
-        return counts, bool(np.any((raw < self.lo) | (raw > self.hi)))
-
-    def convert_many(self, volts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(counts, saturated per row) for rows of channel voltages."""
-        counts = np.empty(volts.shape, np.int32)
-        saturated = np.empty(volts.shape[0], np.bool_)
-        _quantise(volts, self.lsb, self.lo, self.hi, counts, saturated)
-        return counts, saturated
-
-    def volts(self, counts: np.ndarray) -> np.ndarray:
-        """The voltage a code stands for."""
-        return np.asarray(counts, dtype=float) * self.lsb

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from force_dsp.adc import Adc
 from plant.core import Plant
 from plant.dynamics import RECORD_WIDTH
-from plant.sensor import Adc, AnalogFrontEnd, sensor_wrench, temperature
+from plant.sensor import AnalogFrontEnd, sensor_wrench, temperature
 
 
 def _sample_at_rest(cfg: dict, rate_hz: float, seconds: float, seed: int = 3) -> np.ndarray:
