@@ -21,6 +21,7 @@ from numba import njit
 
 from plant.dynamics import FX, FY, Q1, Q2, T
 from plant.noise import gaussian
+from shared.analog import WIDTH, AnalogLines
 
 N_GAUGES = 6
 
@@ -122,24 +123,6 @@ def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndar
             out[k, i] = y
 
 
-@njit(cache=True)
-def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
-                 out: np.ndarray) -> None:
-    """Linear interpolation in a ring of per-step rows: row k holds step k (mod len).
-    Plant steps are uniform, so the two rows around t are found by division."""
-    n = ring.shape[0]
-    for i in range(times.shape[0]):
-        x = times[i] / h
-        k = int(math.floor(x))
-        if k >= last_step:
-            k, a = last_step - 1, 1.0
-        else:
-            a = x - k
-        r0, r1 = ring[k % n], ring[(k + 1) % n]
-        for c in range(ring.shape[1]):
-            out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
-
-
 class AnalogFrontEnd:
     """The six bridge signals as continuous voltages the force DSP can sample at any time
     within the recent span the plant has integrated (the last two servo periods)."""
@@ -154,12 +137,11 @@ class AnalogFrontEnd:
         self.lp = butterworth2(s["analog_cutoff_hz"], 1.0 / self.params.step)
         self._state = np.zeros((N_GAUGES, 2))
         self._primed = False
-        # The recent past, one row per plant step (step k in row k mod len): the DSP can
-        # sample anywhere in the last two servo periods.
+        # The recent past of the analog lines (bridges + temperature), one row per plant
+        # step: the DSP can sample anywhere in the last two servo periods.
         keep = max(4, int(round(2 * cfg["servo"]["period_s"] / self.params.step)) + 2)
-        self._ring = np.zeros((keep, N_GAUGES))
-        self._first = 0  # first step ever recorded
-        self._next = 0   # step after the newest
+        self.lines = AnalogLines(self.params.step, keep)
+        self.last_rows = np.empty((0, WIDTH))
 
     def process(self, records: np.ndarray) -> np.ndarray:
         """Filter one chunk of plant records into bridge voltages (n, 6) and keep them
@@ -167,20 +149,20 @@ class AnalogFrontEnd:
         out = np.empty((records.shape[0], N_GAUGES))
         analog_chunk(records, self.params, self.gauge_of_wrench, self.bias, self.drift,
                      self.lp, self._state, self._primed, out)
-        step0 = int(round(records[0, T] / self.params.step))
-        if not self._primed:
-            self._first = step0
         self._primed = True
-        n, keep = out.shape[0], self._ring.shape[0]
-        rows = np.arange(step0, step0 + n) % keep
-        self._ring[rows[-keep:]] = out[-keep:]
-        self._next = step0 + n
+        rows = np.empty((out.shape[0], WIDTH))
+        rows[:, :N_GAUGES] = out
+        p = self.params
+        warm = 1.0 - np.exp(-records[:, T] / p.warmup_tau)
+        rows[:, N_GAUGES] = p.ambient + p.warmup_rise * warm
+        self.step0 = int(round(records[0, T] / p.step))
+        self.lines.append(self.step0, rows)
+        self.last_rows = rows
         return out
 
     def span(self) -> tuple[float, float]:
         """The time span sample() can answer for."""
-        first = max(self._first, self._next - self._ring.shape[0])
-        return first * self.params.step, (self._next - 1) * self.params.step
+        return self.lines.span()
 
     def sample(self, t: float) -> np.ndarray:
         """Bridge voltages at time t (linear interpolation between plant steps)."""
@@ -188,15 +170,7 @@ class AnalogFrontEnd:
 
     def sample_many(self, times: np.ndarray) -> np.ndarray:
         """Bridge voltages (n, 6) at the given times (s), in time order."""
-        if times.size == 0:
-            return np.empty((0, N_GAUGES))
-        lo, hi = self.span()
-        if self._next == 0 or times[0] < lo - 1e-12 or times[-1] > hi + 1e-12:
-            raise ValueError(f"sensor sampled at {times[0]:.6f}..{times[-1]:.6f} s "
-                             f"outside the integrated span")
-        out = np.empty((times.size, N_GAUGES))
-        _interpolate(self._ring, self.params.step, self._next - 1, times, out)
-        return out
+        return self.lines.sample(times)[:, :N_GAUGES]
 
     def temperature(self, t: float) -> float:
         """The sensor's temperature channel at time t, degC."""

@@ -39,3 +39,24 @@ NS = 1_000_000_000
 def to_ns(seconds: float) -> int:
     """Seconds to whole nanoseconds (rounded)."""
     return int(round(seconds * NS))
+
+# Plant -> servo (motor/resolver I/O board): the resolver converter's output at a tick.
+RESOLVER = np.dtype([
+    ("k", np.int64),           # the tick this reading is for (time k T_s)
+    ("q", np.float64, 2),      # quantised joint angles, rad
+    ("qd", np.float64, 2),     # resolver-to-digital velocity, rad/s
+])
+
+# Servo -> plant (motor amplifier input): the torque command of tick k.
+TORQUE = np.dtype([
+    ("k", np.int64),
+    ("out_ns", np.int64),      # when it reaches the amplifiers (t_k + dt)
+    ("tau", np.float64, 2),
+])
+
+# Plant -> force DSP (the sensor's analog lines): one row per plant step.
+ANALOG = np.dtype([
+    ("step", np.int64),
+    ("v", np.float64, 7),      # six bridge voltages after the anti-alias filter, and the
+                               # temperature channel (degC)
+])

@@ -1,0 +1,53 @@
+"""The force DSP's work for one servo tick, as the inline scheduler and the DSP process
+both run it: take the analog lines up to t_k+1, sample them on the DSP's clock in
+[t_k, t_k+1) through the ADC, process, and publish every record finished by t_k+1 (the
+rest wait for the next tick: the DSP's watermark says "all my records up to t_k+1")."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from force_dsp.adc import Adc
+from force_dsp.core import ForceDspCore, sample_times_ns
+from shared.analog import AnalogLines
+from shared.records import FORCE_RECORD, to_ns
+from shared.telemetry import FORCE_SAMPLES, force_records_message
+
+Sink = Callable[[str, int, dict], None]
+
+
+class ForceDspStage:
+    def __init__(self, cfg: dict, n_ticks: int, sink: Sink) -> None:
+        self.core = ForceDspCore(cfg)
+        self.adc = Adc.from_config(cfg)
+        h = cfg["plant"]["integration"]["step_s"]
+        self.T = to_ns(cfg["servo"]["period_s"])
+        keep = max(4, int(round(2 * cfg["servo"]["period_s"] / h)) + 2)
+        self.lines = AnalogLines(h, keep)
+        self.schedule = sample_times_ns(cfg, 0, n_ticks * self.T)
+        self.held = np.zeros(0, FORCE_RECORD)
+        self.sink = sink
+
+    def receive(self, rows: np.ndarray) -> None:
+        """Analog-line rows from the plant (in step order)."""
+        if rows.size:
+            self.lines.append(int(rows["step"][0]), rows["v"])
+
+    def step(self, k: int) -> np.ndarray:
+        """Sample [t_k, t_k+1); the records published by t_k+1."""
+        t0, t1 = k * self.T, (k + 1) * self.T
+        i0, i1 = np.searchsorted(self.schedule, (t0, t1))
+        times = self.schedule[i0:i1]
+        if times.size:
+            rows = self.lines.sample(times * 1e-9)
+            counts, sat = self.adc.convert_many(rows[:, :6])
+            recs = self.core.process(times, counts, sat, rows[:, 6])
+            if recs.size:
+                self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]),
+                          force_records_message(recs))
+                self.held = recs if self.held.size == 0 else np.concatenate((self.held, recs))
+        n = int(np.searchsorted(self.held["publish_ns"], t1, "right")) if self.held.size else 0
+        out, self.held = self.held[:n], self.held[n:]
+        return out

@@ -1,0 +1,37 @@
+"""The host's forwarding work for one servo tick, as the inline scheduler and the host
+process both run it: take the force records the DSP published by t_k+1, poll, filter and
+forward them, and publish every force-field write that has landed by t_k+1 (later ones
+wait: the host's watermark says "the servo DPRAM is final up to t_k+1")."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from host.forwarding import ForwarderCore
+from shared.records import FORCE_FIELD, to_ns
+from shared.telemetry import FORCE_FIELD as FIELD_CH
+from shared.telemetry import force_field_message
+
+Sink = Callable[[str, int, dict], None]
+
+
+class HostStage:
+    def __init__(self, cfg: dict, sink: Sink) -> None:
+        self.core = ForwarderCore(cfg)
+        self.T = to_ns(cfg["servo"]["period_s"])
+        self.held = np.zeros(0, FORCE_FIELD)
+        self.sink = sink
+
+    def step(self, k: int, records: np.ndarray) -> np.ndarray:
+        """Forward records; the field writes landed by t_k+1 (in order)."""
+        if records.size:
+            writes = self.core.forward(records)
+            if writes.size:
+                self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), force_field_message(writes))
+                self.held = writes if self.held.size == 0 else np.concatenate((self.held, writes))
+        t1 = (k + 1) * self.T
+        n = int(np.searchsorted(self.held["write_ns"], t1, "right")) if self.held.size else 0
+        out, self.held = self.held[:n], self.held[n:]
+        return out

@@ -1,0 +1,66 @@
+"""The plant's work for one servo tick, as the inline scheduler and the plant process both
+run it: take the servo's torque of tick k (it reaches the amplifiers dt after t_k),
+integrate to t_k+1, and publish what the other boards see: the resolver reading at
+t_k+1, the analog lines up to t_k+1, and the true-state telemetry."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from plant.core import Plant
+from shared.records import ANALOG, RESOLVER, to_ns
+from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH, plant_truth_message
+
+Sink = Callable[[str, int, dict], None]
+
+
+class PlantStage:
+    def __init__(self, cfg: dict, q0: np.ndarray, qd0: np.ndarray, sink: Sink) -> None:
+        self.plant = Plant(cfg, cfg["run"]["seed"], q0, qd0)
+        self.sink = sink
+        T = to_ns(cfg["servo"]["period_s"])
+        dt = to_ns(cfg["servo"]["compute_time_s"])
+        h = to_ns(self.plant.h)
+        self.steps, self.before = T // h, dt // h
+        self.vel_lsb = cfg["servo"]["velocity_lsb_rad_s"]
+        self.tau_prev = np.zeros(2)
+        self._touch = self._loss = 0
+
+    def resolver(self, k: int) -> np.ndarray:
+        """The resolver converter's reading now (tick k)."""
+        p = self.plant
+        row = np.zeros(1, RESOLVER)
+        row["k"] = k
+        row["q"] = p.resolver.read(p.q)
+        qd = p.qd
+        row["qd"] = np.rint(qd / self.vel_lsb) * self.vel_lsb if self.vel_lsb > 0 else qd
+        return row
+
+    def analog(self) -> np.ndarray:
+        """The analog-line rows the last integration produced."""
+        fe = self.plant.front_end
+        rows = np.zeros(fe.last_rows.shape[0], ANALOG)
+        rows["step"] = fe.step0 + np.arange(rows.size)
+        rows["v"] = fe.last_rows
+        return rows
+
+    def initial(self) -> tuple[np.ndarray, np.ndarray]:
+        """(resolver at tick 0, analog lines at t = 0)."""
+        return self.resolver(0), self.analog()
+
+    def step(self, k: int, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate [t_k, t_k+1) under tau_k-1 then tau_k: (resolver at k+1, analog rows)."""
+        p = self.plant
+        recs = p.advance(self.tau_prev, self.steps, tau, self.before)
+        self.tau_prev = tau
+        t_k = k * self.steps * to_ns(p.h)
+        self.sink(PLANT_TRUTH.topic, t_k, plant_truth_message(recs))
+        mon = p.monitor
+        for t_ev in mon.touches[self._touch:]:
+            self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "touch"})
+        for t_ev in mon.losses[self._loss:]:
+            self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "loss"})
+        self._touch, self._loss = len(mon.touches), len(mon.losses)
+        return self.resolver(k + 1), self.analog()

@@ -1,0 +1,59 @@
+"""The servo DSP's work for one tick, as the inline scheduler and the servo process both
+run it: read the resolvers and the force field register at t_k, run the program, emit
+the torque (it leaves dt later) and the tick's telemetry."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
+from servo_dsp.supervisor import LAW_NAMES
+from shared.records import FORCE_FIELD, TORQUE, to_ns
+from shared.telemetry import SERVO_EVENTS, SERVO_TICK, TickBatch
+
+Sink = Callable[[str, int, dict], None]
+
+
+class ServoStage:
+    def __init__(self, cfg: dict, table: dict, sink: Sink) -> None:
+        self.core = ServoCore(cfg, table)
+        self.table = table
+        self.sink = sink
+        self.ticks = TickBatch()
+        self.batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
+        self.n = table["phase"].size
+        self.last_law = -1
+        self.field = np.zeros(1, FORCE_FIELD)[0]
+        self.field["sample_ns"] = -1
+        self.period_ns = to_ns(cfg["servo"]["period_s"])
+
+    def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None) -> np.ndarray:
+        """Tick k with the resolver row of k and the newest field write landed by t_k
+        (None: the register has not changed). Returns the TORQUE row."""
+        if field is not None:
+            self.field = field
+        f = self.field
+        tau, tel = self.core.tick(TickInput(k, resolver["q"].copy(), resolver["qd"].copy(),
+                                            f["force"].copy(), int(f["sample_ns"]),
+                                            int(f["window"])))
+        t_k = k * self.period_ns
+        self.ticks.add(t_k, tel, float(self.table["contact_force"][min(k, self.n - 1)]))
+        if tel["law"] != self.last_law:
+            detail = LAW_NAMES[tel["law"]]
+            if tel["fault"]:
+                detail += f" ({FAULT_NAMES[tel['fault']]})"
+            self.sink(SERVO_EVENTS.topic, tel["out_ns"],
+                      {"t_ns": tel["out_ns"], "kind": "law", "detail": detail})
+            self.last_law = tel["law"]
+        if (k + 1) % self.batch_every == 0 or k + 1 == self.n:
+            self.flush()
+        row = np.zeros(1, TORQUE)[0]
+        row["k"], row["out_ns"], row["tau"] = k, tel["out_ns"], tau
+        return row
+
+    def flush(self) -> None:
+        if self.ticks.rows:
+            msg = self.ticks.take()
+            self.sink(SERVO_TICK.topic, int(msg["t_ns"][0]), msg)

@@ -1,0 +1,67 @@
+"""The sensor's analog lines as the force DSP sees them: one row per plant step (six
+bridge voltages and the temperature channel), sampled at any instant by linear
+interpolation. The plant fills it as it integrates; the DSP, in its own process, fills
+its copy from the analog-lines ring. One implementation, so both see the same numbers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+WIDTH = 7  # six bridges + temperature
+
+
+@njit(cache=True)
+def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
+                 out: np.ndarray) -> None:
+    """Row k of ring holds step k (mod len); steps are uniform, so the two rows around
+    time t are found by division."""
+    n = ring.shape[0]
+    for i in range(times.shape[0]):
+        x = times[i] / h
+        k = int(math.floor(x))
+        if k >= last_step:
+            k, a = last_step - 1, 1.0
+        else:
+            a = x - k
+        r0, r1 = ring[k % n], ring[(k + 1) % n]
+        for c in range(ring.shape[1]):
+            out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
+
+
+class AnalogLines:
+    """The last `keep` steps of the analog lines."""
+
+    def __init__(self, step_s: float, keep: int) -> None:
+        self.h = step_s
+        self._ring = np.zeros((keep, WIDTH))
+        self._first = -1  # first step ever recorded
+        self._next = 0    # step after the newest
+
+    def append(self, step0: int, rows: np.ndarray) -> None:
+        """Rows (n, 7) for steps step0, step0 + 1, ..."""
+        if self._first < 0:
+            self._first = step0
+        n, keep = rows.shape[0], self._ring.shape[0]
+        idx = np.arange(step0, step0 + n) % keep
+        self._ring[idx[-keep:]] = rows[-keep:]
+        self._next = step0 + n
+
+    def span(self) -> tuple[float, float]:
+        """The time span sample() can answer for."""
+        first = max(self._first, self._next - self._ring.shape[0])
+        return first * self.h, (self._next - 1) * self.h
+
+    def sample(self, times: np.ndarray) -> np.ndarray:
+        """Rows (n, 7) at the given times (s), in time order."""
+        if times.size == 0:
+            return np.empty((0, WIDTH))
+        lo, hi = self.span()
+        if self._first < 0 or times[0] < lo - 1e-12 or times[-1] > hi + 1e-12:
+            raise ValueError(f"analog lines sampled at {times[0]:.6f}..{times[-1]:.6f} s "
+                             f"outside the recorded span")
+        out = np.empty((times.size, WIDTH))
+        _interpolate(self._ring, self.h, self._next - 1, times, out)
+        return out
