@@ -79,9 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--mode", type=int, metavar="1-5", help="integration mode (config/modes)")
     run.add_argument("--control", choices=("transition", "direct"),
                      help="transition control or the direct-switch baseline")
-    run.add_argument("--clock", choices=("inline", "virtual", "wall"), default="inline",
-                     help="inline: all cores in one process (virtual and wall need the "
-                     "multi-process rig, not built yet)")
+    run.add_argument("--clock", choices=("inline", "virtual", "wall"), default="virtual",
+                     help="virtual (default): four OS processes over shared-memory DPRAM in "
+                     "deterministic lock-step; inline: the same stages in one process (the "
+                     "determinism oracle); wall: not built yet")
     run.add_argument("--zeta", type=_bounded_float("--zeta", 0.0, 0.05, lo_open=False),
                      metavar="METRES", help="wall location uncertainty (the true wall is this "
                      "much closer), 0..0.05 m")
@@ -206,13 +207,15 @@ _RUN_ROWS = (
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from host.inline import run_inline
+    from host.launcher import RigFaultError, run_virtual
     from host.summary import summarize
     from host.trajectory import TrajectoryError
 
     cfg = run_config(args)
-    if cfg["run"]["clock"] != "inline":
-        raise UsageError(f"rig run: --clock {cfg['run']['clock']} needs the multi-process rig, "
-                         "which is not built yet; use --clock inline")
+    clock = cfg["run"]["clock"]
+    if clock == "wall":
+        raise UsageError("rig run: --clock wall is not built yet; use --clock virtual or inline")
+    runner = run_virtual if clock == "virtual" else run_inline
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm
@@ -226,9 +229,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 bar.update(k - bar.n)
 
         try:
-            messages, facts = run_inline(cfg, out, progress)
+            messages, facts = runner(cfg, out, progress)
         except TrajectoryError as e:
             raise UsageError(f"rig run: {e}") from None
+        except RigFaultError as e:
+            print(f"error: rig run: {e}", file=sys.stderr)
+            return 1
     summary = summarize(cfg, messages, facts)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     if args.json:
@@ -263,6 +269,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # the reader of our stdout went away (| head)
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -206,7 +206,8 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "noise_30_40Hz_N": noise,
         "deadline_misses": {}, "lost_records": 0,
         "faults": [{"code": f} for f in faults],
-        "impacts_detected": facts.get("impacts", 0),
+        "impacts_detected": sum(1 for _, e in messages.get("/servo/events", [])
+                                if e["kind"] == "law" and e["detail"] == "transition"),
         "torque_saturated_steps": facts.get("saturated_steps", 0),
         "touches": len(touches),
     }

@@ -36,15 +36,23 @@ class Segment:
     """A named shared-memory segment. The launcher creates and unlinks; processes attach.
 
     Python 3.11's resource tracker registers a segment in every process that attaches and
-    unlinks it when that process exits, which would pull the board out from under the
-    others: attach() unregisters it, so only the creator owns the name."""
+    unlinks it when that process's tracker ends, which would pull the board out from under
+    the others: attach() does not register, so only the creator owns the name."""
 
     def __init__(self, name: str, size: int = 0, create: bool = False) -> None:
         self.name = name
         self.owner = create
-        self.shm = shared_memory.SharedMemory(name=name, create=create, size=size)
-        if not create:
-            resource_tracker.unregister(self.shm._name, "shared_memory")  # noqa: SLF001
+        if create:
+            self.shm = shared_memory.SharedMemory(name=name, create=True, size=size)
+            return
+        # Attach without registering: the tracker may be the creator's own (fork), where an
+        # unregister would strip the creator's registration.
+        register = resource_tracker.register
+        resource_tracker.register = lambda *_a, **_k: None
+        try:
+            self.shm = shared_memory.SharedMemory(name=name)
+        finally:
+            resource_tracker.register = register
 
     @classmethod
     def create(cls, name: str, size: int) -> Segment:
@@ -59,8 +67,12 @@ class Segment:
         return self.shm.buf
 
     def close(self) -> None:
-        """Detach this process (views into the buffer must be gone first)."""
-        self.shm.close()
+        """Detach this process. If numpy views into the buffer are still alive the mapping
+        stays until they go (the process exit unmaps it); the name is unaffected."""
+        try:
+            self.shm.close()
+        except BufferError:
+            pass
 
     def unlink(self) -> None:
         """Remove the name (creator only); safe to call twice."""

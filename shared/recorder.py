@@ -29,6 +29,11 @@ def _default(obj: object) -> object:
     raise TypeError(f"cannot log a {type(obj).__name__}")
 
 
+def encode(message: dict) -> bytes:
+    """A telemetry message as the log stores it."""
+    return orjson.dumps(message, default=_default, option=_OPTS)
+
+
 class Recorder:
     """Open with a path, write(topic, time_ns, message), close() (also on error).
 
@@ -70,7 +75,7 @@ class Recorder:
     def write(self, topic: str, time_ns: int, message: dict) -> None:
         if self._error is not None:
             raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
-        data = orjson.dumps(message, default=_default, option=_OPTS)
+        data = encode(message)
         self._q.put({"channel_id": self._ids[topic], "log_time": int(time_ns),
                      "publish_time": int(time_ns), "sequence": self._seq[topic], "data": data})
         self._seq[topic] += 1

@@ -1,0 +1,58 @@
+"""The rig's boards (DESIGN.md, DPRAM): what each segment holds and who writes it. Every
+part has exactly one writer; watermarks are tick counts ("all my output for ticks below w
+is written").
+
+clock    the watermarks of the four processors, the table size, the abort flag
+motor    torque commands (servo -> plant), resolver readings (plant -> servo)
+analog   the sensor's analog lines, one row per plant step (plant -> force DSP)
+force    force records (force DSP -> host)
+servo    force-field writes (host -> servo) and the downloaded trajectory table
+telemetry one mailbox per processor (-> the recorder)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.board import MailboxSpec, RegisterSpec, RingSpec
+from shared.records import ANALOG, FORCE_FIELD, FORCE_RECORD, RESOLVER, TORQUE
+
+I64 = np.dtype(np.int64)
+PROCESSORS = ("plant", "force_dsp", "host", "servo_dsp")
+
+TABLE_ROW = np.dtype([
+    ("q", np.float64, 2), ("qd", np.float64, 2), ("qdd", np.float64, 2),
+    ("phase", np.int64), ("cycle", np.int64), ("contact_force", np.float64),
+    ("surf", np.float64, 6),
+])
+
+TELEMETRY_BYTES = 1 << 21
+
+
+def layouts(table_rows: int) -> dict[str, tuple]:
+    """Board name -> its parts, for a run whose table has table_rows rows."""
+    return {
+        "clock": tuple(RegisterSpec(f"wm_{p}", I64) for p in PROCESSORS)
+        + (RegisterSpec("table_rows", I64), RegisterSpec("abort", I64)),
+        "motor": (RingSpec("torque", TORQUE, 64), RingSpec("resolver", RESOLVER, 64)),
+        "analog": (RingSpec("lines", ANALOG, 2048),),
+        "force": (RingSpec("records", FORCE_RECORD, 4096),),
+        "servo": (RingSpec("field", FORCE_FIELD, 1024),
+                  RingSpec("table", TABLE_ROW, max(1, table_rows))),
+        "telemetry": tuple(MailboxSpec(p, TELEMETRY_BYTES) for p in PROCESSORS),
+    }
+
+
+def table_to_rows(table: dict) -> np.ndarray:
+    rows = np.zeros(table["phase"].size, TABLE_ROW)
+    for k in ("q", "qd", "qdd", "phase", "cycle", "contact_force", "surf"):
+        rows[k] = table[k]
+    return rows
+
+
+def rows_to_table(rows: np.ndarray, period: float) -> dict:
+    t = {k: rows[k].copy() for k in ("q", "qd", "qdd", "cycle", "contact_force", "surf")}
+    t["phase"] = rows["phase"].astype(np.int8)
+    t["cycle"] = t["cycle"].astype(np.int32)
+    t["period"] = period
+    return t

@@ -1,0 +1,72 @@
+"""What every processor's process main shares: attaching to the boards, its telemetry
+sink, and waiting on a watermark with a timeout (nothing may hang)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from shared.board import Board
+from shared.boards import layouts
+from shared.dpram import Doorbell, wait_until
+from shared.telemetry import Batcher
+
+WAIT_S = 60.0  # longest any process waits for a peer before it gives up
+
+
+@dataclass
+class RunSpec:
+    """Everything a process main needs, handed over at start (picklable)."""
+
+    names: dict[str, str]
+    cfg: dict
+    table_rows: int
+    n_ticks: int
+    bells: dict[str, Doorbell]
+    q0: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    qd0: np.ndarray = field(default_factory=lambda: np.zeros(2))
+
+
+class Peer:
+    """One process's view of the boards."""
+
+    def __init__(self, spec: RunSpec, me: str) -> None:
+        self.spec = spec
+        self.me = me
+        lay = layouts(spec.table_rows)
+        self.boards = {b: Board.attach(spec.names[b], lay[b]) for b in lay}
+        self.clock = self.boards["clock"]
+        self.bell = spec.bells[me]
+        box = getattr(self.boards["telemetry"], me)
+
+        def emit(topic: str, t_ns: int, msg: dict) -> None:
+            if not box.send([topic, int(t_ns), msg], wait_s=WAIT_S):
+                raise TimeoutError(f"{me}: the recorder stopped reading telemetry")
+
+        self.sink = Batcher(emit, int(0.1e9))
+        self._box = box
+
+    def watermark(self, who: str) -> int:
+        return int(getattr(self.clock, f"wm_{who}").read()[0])
+
+    def publish(self, value: int, *wake: str) -> None:
+        getattr(self.clock, f"wm_{self.me}").write(np.int64(value))  # sync: output is whole
+        for w in wake:
+            self.spec.bells[w].ring()
+
+    def wait(self, who: str, above: int) -> None:
+        """Until who's watermark exceeds `above` (or the launcher aborts)."""
+        ok = wait_until(lambda: self.watermark(who) > above
+                        or int(self.clock.abort.read()[0]) != 0, WAIT_S, bell=self.bell)
+        if int(self.clock.abort.read()[0]) != 0:
+            raise SystemExit(3)
+        if not ok:
+            raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} in {WAIT_S} s")
+
+    def finish(self) -> None:
+        self.sink.flush()
+        self._box.send(["done", 0, {}], wait_s=WAIT_S)
+        self.spec.bells["recorder"].ring()
+        for b in self.boards.values():
+            b.close()

@@ -1,0 +1,72 @@
+"""The four-process rig under the virtual clock: the same telemetry as the inline clock,
+and clean ends, also when a processor dies. Every run here is bounded in time."""
+
+from __future__ import annotations
+
+import glob
+import multiprocessing as mp
+import os
+import signal
+
+import pytest
+
+from host.inline import run_inline
+from host.launcher import RigFaultError, run_virtual
+from scripts.check_determinism import channels_equal
+from shared.config import CONFIG_DIR, load_config
+from shared.recorder import read_channels
+
+
+def _cfg(mode: int, *overrides: str) -> dict:
+    return load_config([CONFIG_DIR / "modes" / f"mode{mode}.toml"], list(overrides))
+
+
+def _raw(path) -> dict:
+    from mcap.reader import make_reader
+
+    out: dict = {}
+    with open(path, "rb") as f:
+        for _s, ch, m in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
+            out.setdefault(ch.topic, []).append((m.log_time, m.data))
+    return out
+
+
+def _serialised(messages: dict) -> dict:
+    from shared.recorder import encode
+
+    return {t: [(ts, encode(m)) for ts, m in v] for t, v in messages.items()}
+
+
+def _rig_segments() -> list[str]:
+    return glob.glob("/dev/shm/rig*")
+
+
+@pytest.mark.parametrize("mode", [1, 5])
+def test_virtual_multiprocess_run_equals_the_inline_run(mode, tmp_path):
+    before = set(_rig_segments())
+    cfg = _cfg(mode)
+    virtual, _ = run_virtual(cfg, tmp_path)
+    inline, _ = run_inline(cfg, None)
+    assert channels_equal(virtual, inline) == []
+    # and the log on disk holds exactly those messages, byte for byte
+    assert _raw(tmp_path / "run.mcap") == _serialised(inline)
+    assert set(_rig_segments()) == before
+
+
+def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
+    before = set(_rig_segments())
+    killed = []
+
+    def kill_plant(k: int, n: int) -> None:
+        if k > 200 and not killed:
+            for p in mp.active_children():
+                if p.name == "plant":
+                    os.kill(p.pid, signal.SIGKILL)
+                    killed.append(p.pid)
+
+    with pytest.raises(RigFaultError, match="plant"):
+        run_virtual(_cfg(5), tmp_path, progress=kill_plant)
+    assert killed
+    assert set(_rig_segments()) == before
+    msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
+    assert "/plant/truth" in msgs and len(msgs["/servo/tick"]) >= 1
