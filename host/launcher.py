@@ -30,6 +30,12 @@ from shared.process import RunSpec
 _CTX = mp.get_context("fork")
 
 
+def _rss_mib() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 class RigFaultError(RuntimeError):
     """A processor died or stopped answering; the message names it."""
 
@@ -72,6 +78,7 @@ def run_virtual(cfg: dict, out_dir: Path | None,
         tel = boards["telemetry"]
         clock = boards["clock"]
         done: set[str] = set()
+        rss: dict[str, float] = {}
         while len(done) < len(PROCESSORS):
             got_any = False
             for p in PROCESSORS:
@@ -79,6 +86,7 @@ def run_virtual(cfg: dict, out_dir: Path | None,
                     got_any = True
                     if topic == "done":
                         done.add(p)
+                        rss[p] = msg["peak_rss_mb"]
                         continue
                     messages.setdefault(topic, []).append((t_ns, msg))
                     if rec is not None:
@@ -113,5 +121,6 @@ def run_virtual(cfg: dict, out_dir: Path | None,
     wall = time.perf_counter() - wall0 - startup
     facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg["servo"]["period_s"],
              "startup_s": startup, "wall_time_s": wall, "trajectory": traj,
-             "saturated_steps": None, "impacts": None}
+             "saturated_steps": None, "impacts": None,
+             "peak_rss_mb": {**rss, "launcher": _rss_mib()}}
     return messages, facts

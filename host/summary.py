@@ -208,6 +208,7 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "faults": [{"code": f} for f in faults],
         "impacts_detected": sum(1 for _, e in messages.get("/servo/events", [])
                                 if e["kind"] == "law" and e["detail"] == "transition"),
-        "torque_saturated_steps": facts.get("saturated_steps", 0),
+        "torque_saturated_steps": facts.get("saturated_steps"),
+        "peak_rss_mb": facts.get("peak_rss_mb"),
         "touches": len(touches),
     }

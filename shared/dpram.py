@@ -143,13 +143,17 @@ class Ring:
 
     def write(self, records: np.ndarray) -> None:
         """Append records (any number; a batch larger than the ring keeps its tail)."""
-        recs = np.atleast_1d(records)[-self.slots:]
+        recs = np.atleast_1d(records)
         head = int(self._head[0])
-        idx = np.arange(head, head + recs.size) % self.slots
+        n = recs.size
+        keep = min(n, self.slots)  # a batch larger than the ring: only its tail survives,
+        first = head + n - keep    # but every record still takes its sequence number
+        seqs = np.arange(first, first + keep)
+        idx = seqs % self.slots
         self._slot["seq"][idx] = -1  # sync: these slots are being rewritten
-        self._slot["rec"][idx] = recs
-        self._slot["seq"][idx] = np.arange(head, head + recs.size)  # sync: now they hold these
-        self._head[0] = head + recs.size  # sync: publish after the slots are whole
+        self._slot["rec"][idx] = recs[n - keep:]
+        self._slot["seq"][idx] = seqs  # sync: now they hold these records
+        self._head[0] = head + n  # sync: publish after the slots are whole
 
 
 class RingReader:

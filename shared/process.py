@@ -65,8 +65,11 @@ class Peer:
             raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} in {WAIT_S} s")
 
     def finish(self) -> None:
+        import resource
+
         self.sink.flush()
-        self._box.send(["done", 0, {}], wait_s=WAIT_S)
+        rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+        self._box.send(["done", 0, {"peak_rss_mb": rss_mib}], wait_s=WAIT_S)
         self.spec.bells["recorder"].ring()
         for b in self.boards.values():
             b.close()

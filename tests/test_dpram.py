@@ -136,7 +136,7 @@ def _mail_writer(name: str, n: int) -> None:
     seg = Segment.attach(name)
     box = Mailbox(seg.buf, 0, 4096)
     for i in range(n):
-        box.send({"cmd": "rate", "hz": 1000 + i, "note": "x" * (i % 50)})
+        box.send({"cmd": "rate", "hz": 1000 + i, "note": "x" * (i % 50)}, wait_s=10.0)
         time.sleep(0.0001)
     del box
     seg.close()
@@ -287,3 +287,19 @@ def test_doorbell_wakes_a_blocked_waiter_quickly():
     waited = time.monotonic() - t0
     _join(p)
     assert 0.04 < waited < 2.0
+
+
+def test_ring_sequence_survives_many_laps(segment):
+    ring = Ring(segment.buf, 0, REC, 8)
+    reader = RingReader(ring)
+    got = []
+    batch = np.zeros(5, REC)
+    for start in range(0, 100_000, 5):  # 12,500 laps of an 8-slot ring
+        batch["a"] = np.arange(start, start + 5)
+        ring.write(batch)
+        got.append(reader.read())
+    values = np.concatenate(got)["a"]
+    np.testing.assert_array_equal(values, np.arange(100_000))
+    assert reader.lost == 0 and ring.written == 100_000
+    ring.write(np.zeros(20, REC))  # more than the ring holds at once
+    assert reader.read().size == 8 and reader.lost == 12

@@ -70,3 +70,15 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
     assert set(_rig_segments()) == before
     msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
     assert "/plant/truth" in msgs and len(msgs["/servo/tick"]) >= 1
+
+
+def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():
+    cfg = _cfg(2, "task.cycles=1", "run.seed=11")
+    a, fa = run_virtual(cfg, None)
+    b, _ = run_virtual(cfg, None)
+    assert channels_equal(a, b) == []
+    c, _ = run_virtual(_cfg(2, "task.cycles=1", "run.seed=12"), None)
+    assert "/force_dsp/records" in channels_equal(a, c)  # the sensor noise changed
+    rss = fa["peak_rss_mb"]
+    assert set(rss) == {"plant", "force_dsp", "host", "servo_dsp", "launcher"}
+    assert all(0 < v < 400 for v in rss.values())
