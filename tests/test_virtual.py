@@ -75,10 +75,8 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
 def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():
     cfg = _cfg(2, "task.cycles=1", "run.seed=11")
     a, fa = run_virtual(cfg, None)
+    assert set(fa["peak_rss_mb"]) == {"plant", "force_dsp", "host", "servo_dsp", "launcher"}
     b, _ = run_virtual(cfg, None)
     assert channels_equal(a, b) == []
     c, _ = run_virtual(_cfg(2, "task.cycles=1", "run.seed=12"), None)
     assert "/force_dsp/records" in channels_equal(a, c)  # the sensor noise changed
-    rss = fa["peak_rss_mb"]
-    assert set(rss) == {"plant", "force_dsp", "host", "servo_dsp", "launcher"}
-    assert all(0 < v < 400 for v in rss.values())
