@@ -141,9 +141,9 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     # start-up: planning, building the cores and loading their compiled kernels; wall
     # time: the run itself, from the first tick to the finished log
     facts["startup_s"] = startup
-    import resource
+    from shared.process import peak_rss_mib
 
-    facts["peak_rss_mb"] = {"inline": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0}
+    facts["peak_rss_mb"] = {"inline": peak_rss_mib()}
     facts["wall_time_s"] = time.perf_counter() - wall0 - startup
     facts["trajectory"] = rig.traj
     return messages, facts

@@ -25,15 +25,9 @@ from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
 from shared.dpram import Doorbell, wait_until
-from shared.process import RunSpec
+from shared.process import RunSpec, peak_rss_mib
 
 _CTX = mp.get_context("fork")
-
-
-def _rss_mib() -> float:
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 class RigFaultError(RuntimeError):
@@ -122,5 +116,5 @@ def run_virtual(cfg: dict, out_dir: Path | None,
     facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg["servo"]["period_s"],
              "startup_s": startup, "wall_time_s": wall, "trajectory": traj,
              "saturated_steps": None, "impacts": None,
-             "peak_rss_mb": {**rss, "launcher": _rss_mib()}}
+             "peak_rss_mb": {**rss, "launcher": peak_rss_mib()}}
     return messages, facts

@@ -15,6 +15,22 @@ from shared.telemetry import Batcher
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
 
 
+def peak_rss_mib() -> float:
+    """This process's peak resident set, MiB: VmHWM of /proc/self/status (getrusage's
+    ru_maxrss survives exec, so a process started from a large one would report its
+    parent's peak)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 @dataclass
 class RunSpec:
     """Everything a process main needs, handed over at start (picklable)."""
@@ -65,11 +81,8 @@ class Peer:
             raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} in {WAIT_S} s")
 
     def finish(self) -> None:
-        import resource
-
         self.sink.flush()
-        rss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
-        self._box.send(["done", 0, {"peak_rss_mb": rss_mib}], wait_s=WAIT_S)
+        self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib()}], wait_s=WAIT_S)
         self.spec.bells["recorder"].ring()
         for b in self.boards.values():
             b.close()

@@ -75,7 +75,7 @@ def test_rig_run_writes_a_readable_log_and_the_summary_contract(tmp_path):
     assert s["mode"] == 5 and s["control"] == "transition" and s["zeta_m"] == 0.005
     assert s["clock"] == "virtual"
     # each process's peak RSS (pages shared by fork are counted in every process)
-    assert all(0 < v < 400 for v in s["peak_rss_mb"].values())
+    assert all(0 < v < 400 for v in s["peak_rss_mb"].values()), s["peak_rss_mb"]
     assert (tmp_path / "run.mcap").stat().st_size < 20e6
     assert json.loads((tmp_path / "summary.json").read_text()) == s
     with open(tmp_path / "run.mcap", "rb") as f:
