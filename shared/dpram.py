@@ -301,7 +301,7 @@ class Doorbell:
 
 
 def wait_until(predicate, timeout_s: float, bell: Doorbell | None = None,  # noqa: ANN001
-               spin_s: float = 2e-5, max_sleep_s: float = 1e-3) -> bool:
+               spin_s: float = 5e-6, max_sleep_s: float = 1e-3) -> bool:
     """Spin briefly, then block: on the doorbell if there is one (the producer rings it),
     else sleep with a growing back-off (two cores serve five processes: a busy loop would
     steal the core the writer needs). True when predicate() held."""
