@@ -15,7 +15,8 @@ def main(spec: RunSpec) -> None:
     stage = ForceDspStage(spec.cfg, spec.n_ticks, peer.sink)
     lines = RingReader(analog.lines)
     for k in range(spec.n_ticks):
-        peer.wait("plant", k + 1)  # the plant has integrated to t_k+1
+        # the plant has integrated to t_k+1; it is computing once the torque of k is out
+        peer.wait("plant", k + 1, lambda k=k: peer.watermark("servo_dsp") > k)
         rows = lines.read()
         if lines.lost:
             raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows")
@@ -23,6 +24,6 @@ def main(spec: RunSpec) -> None:
         records = stage.step(k)
         if records.size:
             force.records.write(records)
-        peer.publish(k + 1, "host")
+        peer.publish(k + 1, "host", "servo_dsp")
     del lines
     peer.finish()

@@ -21,13 +21,14 @@ def main(spec: RunSpec, table: dict) -> None:
     records = RingReader(force.records)
     peer.publish(0, "servo_dsp")
     for k in range(spec.n_ticks):
-        peer.wait("force_dsp", k)
+        # the DSP's records to t_k+1; it is computing once the plant is at t_k+1
+        peer.wait("force_dsp", k, lambda k=k: peer.watermark("plant") > k + 1)
         recs = records.read()
         if records.lost:
             raise RuntimeError(f"host: lost {records.lost} force records")
         writes = stage.step(k, recs)
         if writes.size:
             servo.field.write(writes)
-        peer.publish(k + 1, "servo_dsp")
+        peer.publish(k + 1, "servo_dsp", "plant")
     del records
     peer.finish()

@@ -19,13 +19,14 @@ def main(spec: RunSpec) -> None:
     motor.resolver.write(resolver)
     peer.publish(1, "servo_dsp", "force_dsp")  # resolver row 0 and the lines at t = 0
     for k in range(spec.n_ticks):
-        peer.wait("servo_dsp", k)  # the torque of tick k is on the motor board
+        # the torque of tick k; the servo is computing once the host is final to t_k
+        peer.wait("servo_dsp", k, lambda k=k: peer.watermark("host") >= k)
         cmd = torque.read()
         if cmd.size != 1 or int(cmd["k"][0]) != k or torque.lost:
             raise RuntimeError(f"plant: expected the torque of tick {k}, got {cmd['k']}")
         resolver, rows = stage.step(k, cmd["tau"][0].copy())
         analog.lines.write(rows)
         motor.resolver.write(resolver)
-        peer.publish(k + 2, "servo_dsp", "force_dsp")
+        peer.publish(k + 2, "force_dsp", "host")
     del torque
     peer.finish()

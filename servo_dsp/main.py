@@ -20,15 +20,16 @@ def main(spec: RunSpec) -> None:
     resolver = RingReader(motor.resolver)
     field = RingReader(servo.field)
     for k in range(spec.n_ticks):
-        peer.wait("plant", k)       # the resolver reading of tick k
-        peer.wait("host", k - 1)    # the field writes landed by t_k
+        peer.wait("plant", k)  # the resolver reading of tick k (published before the host's)
+        # the field writes landed by t_k; the host is computing once the DSP is at t_k
+        peer.wait("host", k - 1, lambda k=k: peer.watermark("force_dsp") >= k)
         row = resolver.read()
         writes = field.read()
         if resolver.lost or field.lost or row.size != 1 or int(row["k"][0]) != k:
             raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
         torque = stage.step(k, row[0], writes[-1] if writes.size else None)
         motor.torque.write(torque)
-        peer.publish(k + 1, "plant")
+        peer.publish(k + 1, "plant", "force_dsp")
     stage.flush()
     del resolver, field
     peer.finish()

@@ -3,13 +3,14 @@ sink, and waiting on a watermark with a timeout (nothing may hang)."""
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from shared.board import Board
 from shared.boards import layouts
-from shared.dpram import Doorbell, wait_until
+from shared.dpram import Doorbell
 from shared.telemetry import Batcher
 
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
@@ -67,18 +68,29 @@ class Peer:
         return int(getattr(self.clock, f"wm_{who}").read()[0])
 
     def publish(self, value: int, *wake: str) -> None:
+        """Advance my watermark, then ring the processes that may now run (my consumers)
+        or that should start watching (the next in the chain after them)."""
         getattr(self.clock, f"wm_{self.me}").write(np.int64(value))  # sync: output is whole
         for w in wake:
             self.spec.bells[w].ring()
 
-    def wait(self, who: str, above: int) -> None:
-        """Until who's watermark exceeds `above` (or the launcher aborts)."""
-        ok = wait_until(lambda: self.watermark(who) > above
-                        or int(self.clock.abort.read()[0]) != 0, WAIT_S, bell=self.bell)
-        if int(self.clock.abort.read()[0]) != 0:
-            raise SystemExit(3)
-        if not ok:
-            raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} in {WAIT_S} s")
+    def wait(self, who: str, above: int, producer_busy=None) -> None:  # noqa: ANN001
+        """Until who's watermark exceeds `above` (or the launcher aborts).
+
+        The tick is a chain, so one processor computes at a time. While the one I wait
+        for is computing (producer_busy() is true) I poll, on the core it does not use,
+        and see its output within microseconds; otherwise I sleep on my doorbell, which
+        its predecessor rings when it hands over."""
+        wm = getattr(self.clock, f"wm_{who}")
+        abort = self.clock.abort
+        deadline = time.monotonic() + WAIT_S
+        while int(wm.read()[0]) <= above:
+            if int(abort.read()[0]) != 0:
+                raise SystemExit(3)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} in {WAIT_S} s")
+            if producer_busy is None or not producer_busy():
+                self.bell.wait(0.001)
 
     def finish(self) -> None:
         self.sink.flush()
