@@ -86,9 +86,3 @@ class Plant:
         self.saturated_steps += steps
         return np.array(saturate(t1, t2, a))
 
-    def advance_to(self, tau: np.ndarray, t_end: float) -> np.ndarray:
-        """Integrate up to the plant step nearest t_end."""
-        n = int(round(t_end / self.h)) - self.steps
-        if n <= 0:
-            return np.empty((0, RECORD_WIDTH))
-        return self.advance(tau, n)

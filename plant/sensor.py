@@ -176,7 +176,3 @@ class AnalogFrontEnd:
         """The sensor's temperature channel at time t, degC."""
         return temperature(t, self.params)
 
-    def temperature_many(self, times: np.ndarray) -> np.ndarray:
-        """The temperature channel at the given times, degC."""
-        p = self.params
-        return p.ambient + p.warmup_rise * (1.0 - np.exp(-times / p.warmup_tau))

@@ -31,7 +31,6 @@ FORCE_FIELD = np.dtype([
 # Flags a sample can carry (force DSP's checks).
 FLAG_SATURATED = 1 << 0     # an ADC channel clipped
 FLAG_OVER_LIMIT = 1 << 1    # force above the sensor's safety limit
-FLAG_NOT_BIASED = 1 << 2    # bias not yet measured
 
 NS = 1_000_000_000
 

@@ -59,15 +59,6 @@ def true_surface(cfg: dict) -> Surface:
     return cylinder(c["center_m"][0], c["center_m"][1], c["radius_m"])
 
 
-def believed_surface(cfg: dict) -> Surface:
-    """The surface the planner believes in (the wall at d)."""
-    p = cfg["plant"]
-    if p["contact"]["surface"] != "cylinder":
-        w = p["wall"]
-        return wall(w["alpha_rad"], w["d_believed_m"])
-    return true_surface(cfg)
-
-
 @njit(cache=True)
 def surface_frame(x: float, y: float, s: Surface) -> tuple:
     """(phi, nx, ny, tx, ty, arc) at the point (x, y): signed distance (> 0 inside the
