@@ -1,18 +1,50 @@
-"""The force DSP process: binds ForceDspStage to the analog and force boards under the
-virtual clock. Per tick k: wait for the analog lines up to t_k+1, sample and process,
-publish the records finished by t_k+1, advance the watermark."""
+"""The force DSP process: binds ForceDspStage to the analog and force boards.
+
+Virtual clock, per tick k: wait for the analog lines up to t_k+1, sample and process,
+publish the records finished by t_k+1, advance the watermark.
+Wall clock, per sample instant t_s of its own schedule (its interrupt): sample the lines
+at t_s, process, publish the record the moment it is done and ring the host."""
 
 from __future__ import annotations
 
+import time
+
+import numpy as np
+
 from force_dsp.stage import ForceDspStage
-from shared.dpram import RingReader
-from shared.process import Peer, RunSpec
+from shared.commands import apply_force_dsp_setup
+from shared.dpram import RingReader, wait_until
+from shared.process import WAIT_S, Peer, RunSpec
+
+# The wall clock's DSP waits this long between looks when the plant has not yet
+# integrated up to a sample instant (the plant is late: counted in its own misses).
+_PLANT_POLL_S = 5e-5
+# How far back the wall clock's DSP can still sample (a late wake-up samples the past).
+_WALL_HISTORY_S = 0.2
 
 
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "force_dsp")
+    cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer))
+    stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
+                          history_s=_WALL_HISTORY_S if peer.wall else 0.0)
+    start = peer.ready()
+    timing = _run_wall(spec, peer, stage, start) if peer.wall else _run_virtual(spec, peer,
+                                                                               stage)
+    peer.finish(timing)
+
+
+def _setup_command(peer: Peer) -> dict:
+    """The host's set-up command: rate, filter and bias come from the executive."""
+    box = peer.boards["command"].force_dsp
+    got: list = []
+    if not wait_until(lambda: bool(got.extend(box.receive()) or got), WAIT_S, bell=peer.bell):
+        raise TimeoutError("force_dsp: the host sent no set-up command")
+    return got[0]
+
+
+def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage) -> None:
     analog, force = peer.boards["analog"], peer.boards["force"]
-    stage = ForceDspStage(spec.cfg, spec.n_ticks, peer.sink)
     lines = RingReader(analog.lines)
     for k in range(spec.n_ticks):
         # the plant has integrated to t_k+1; it is computing once the torque of k is out
@@ -25,5 +57,37 @@ def main(spec: RunSpec) -> None:
         if records.size:
             force.records.write(records)
         peer.publish(k + 1, "host", "servo_dsp")
-    del lines
-    peer.finish()
+        peer.beat()
+
+
+def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> dict:
+    analog, force = peer.boards["analog"], peer.boards["force"]
+    lines = RingReader(analog.lines)
+    pacer = peer.pacer(start)
+    schedule = stage.schedule
+    host_bell = spec.bells["host"]
+    T = round(spec.cfg["servo"]["period_s"] * 1e9)
+    beat_at = 0
+    for i, t_s in enumerate(schedule):
+        t_s = int(t_s)
+        pacer.sleep_until(t_s)
+        stage.receive(lines.read())
+        give_up = time.monotonic() + WAIT_S
+        while not stage.covers(t_s):
+            if time.monotonic() > give_up:
+                raise TimeoutError(f"force_dsp: the analog lines never reached {t_s} ns")
+            time.sleep(_PLANT_POLL_S)
+            stage.receive(lines.read())
+        if lines.lost:
+            raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows")
+        recs = stage.sample(np.array([t_s], np.int64), clock=pacer.now)
+        if recs.size:
+            force.records.write(recs)  # sync: the ring's head moves after the slot is whole
+            host_bell.ring()
+        nxt = int(schedule[i + 1]) if i + 1 < schedule.size else t_s + T
+        pacer.finished(nxt)
+        if t_s >= beat_at:
+            peer.publish(t_s // T)
+            peer.beat()
+            beat_at = t_s + T
+    return pacer.report()

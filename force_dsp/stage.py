@@ -19,12 +19,14 @@ Sink = Callable[[str, int, dict], None]
 
 
 class ForceDspStage:
-    def __init__(self, cfg: dict, n_ticks: int, sink: Sink) -> None:
+    def __init__(self, cfg: dict, n_ticks: int, sink: Sink, history_s: float = 0.0) -> None:
         self.core = ForceDspCore(cfg)
         self.adc = Adc.from_config(cfg)
         h = cfg["plant"]["integration"]["step_s"]
         self.T = to_ns(cfg["servo"]["period_s"])
-        keep = max(4, int(round(2 * cfg["servo"]["period_s"] / h)) + 2)
+        # the lines the DSP can still sample: two servo periods under the lock-step clocks,
+        # history_s under the wall clock, where the plant may run ahead of a late DSP
+        keep = max(4, int(round(max(2 * cfg["servo"]["period_s"], history_s) / h)) + 2)
         self.lines = AnalogLines(h, keep)
         self.schedule = sample_times_ns(cfg, 0, n_ticks * self.T)
         self.held = np.zeros(0, FORCE_RECORD)
@@ -41,13 +43,28 @@ class ForceDspStage:
         i0, i1 = np.searchsorted(self.schedule, (t0, t1))
         times = self.schedule[i0:i1]
         if times.size:
-            rows = self.lines.sample(times * 1e-9)
-            counts, sat = self.adc.convert_many(rows[:, :6])
-            recs = self.core.process(times, counts, sat, rows[:, 6])
+            recs = self.sample(times)
             if recs.size:
-                self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]),
-                          force_records_message(recs))
                 self.held = recs if self.held.size == 0 else np.concatenate((self.held, recs))
         n = int(np.searchsorted(self.held["publish_ns"], t1, "right")) if self.held.size else 0
         out, self.held = self.held[:n], self.held[n:]
         return out
+
+    def sample(self, times: np.ndarray, clock: Callable[[], int] | None = None) -> np.ndarray:
+        """Sample the lines at times (ns, in order) and process them: the records they
+        complete. With a clock (the wall clock's: it waits out the modelled processing time
+        and reads rig time), they carry the measured time they are published instead of
+        the modelled one."""
+        rows = self.lines.sample(times * 1e-9)
+        counts, sat = self.adc.convert_many(rows[:, :6])
+        recs = self.core.process(times, counts, sat, rows[:, 6])
+        if recs.size:
+            if clock is not None:
+                recs["publish_ns"] = clock()
+            self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]),
+                      force_records_message(recs))
+        return recs
+
+    def covers(self, t_ns: int) -> bool:
+        """Whether the lines reach t_ns yet (the plant has integrated that far)."""
+        return self.lines.span()[1] >= t_ns * 1e-9 - 1e-12

@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--clock", choices=("inline", "virtual", "wall"), default="virtual",
                      help="virtual (default): four OS processes over shared-memory DPRAM in "
                      "deterministic lock-step; inline: the same stages in one process (the "
-                     "determinism oracle); wall: not built yet")
+                     "determinism oracle); wall: the four processes in real time on absolute "
+                     "deadlines, reporting lateness and missed deadlines per process")
     run.add_argument("--zeta", type=_bounded_float("--zeta", 0.0, 0.05, lo_open=False),
                      metavar="METRES", help="wall location uncertainty (the true wall is this "
                      "much closer), 0..0.05 m")
@@ -207,15 +208,13 @@ _RUN_ROWS = (
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from host.inline import run_inline
-    from host.launcher import RigFaultError, run_virtual
+    from host.launcher import RigFaultError, run_processes
     from host.summary import summarize
     from host.trajectory import TrajectoryError
 
     cfg = run_config(args)
     clock = cfg["run"]["clock"]
-    if clock == "wall":
-        raise UsageError("rig run: --clock wall is not built yet; use --clock virtual or inline")
-    runner = run_virtual if clock == "virtual" else run_inline
+    runner = run_inline if clock == "inline" else run_processes
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     from tqdm import tqdm

@@ -1,9 +1,12 @@
 """The launcher: lays out the boards, starts the four processors as OS processes by their
-entry points, records their telemetry into the MCAP (it is the recorder), and always
-unlinks every board, also when a processor dies (then it stops the others and says which).
+entry points, runs the start-up handshake, records their telemetry into the MCAP (it is
+the recorder), watches their heartbeats, and always unlinks every board, also when a
+processor dies or hangs (then it stops the others and says which).
 
 Virtual clock: conservative lock-step by watermarks; the same stages as the inline clock,
-so the same config and seed give the same telemetry."""
+so the same config and seed give the same telemetry. Wall clock: the same processes paced
+on absolute deadlines from one start instant; each reports its lateness and missed
+deadlines when it finishes."""
 
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
 from shared.dpram import Doorbell, wait_until
-from shared.process import RunSpec, peak_rss_mib
+from shared.process import RunSpec, peak_rss_mib, pss_mib
 
 _CTX = mp.get_context("fork")
 
@@ -34,10 +37,10 @@ class RigFaultError(RuntimeError):
     """A processor died or stopped answering; the message names it."""
 
 
-def run_virtual(cfg: dict, out_dir: Path | None,
-                progress: Callable[[int, int], None] | None = None) -> tuple[dict, dict]:
-    """Run the four-process rig under the virtual clock; returns (messages, facts) like
-    host.inline.run_inline."""
+def run_processes(cfg: dict, out_dir: Path | None,
+                  progress: Callable[[int, int], None] | None = None) -> tuple[dict, dict]:
+    """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
+    facts) like host.inline.run_inline."""
     from shared.recorder import Recorder
 
     wall0 = time.perf_counter()
@@ -64,15 +67,25 @@ def run_virtual(cfg: dict, out_dir: Path | None,
         from host.inline import InlineRig
 
         InlineRig(cfg).prime()
-        startup = time.perf_counter() - wall0
-        t_run = time.perf_counter()
         for name, (fn, args) in targets.items():
             procs[name] = _CTX.Process(target=fn, args=args, name=name, daemon=True)
             procs[name].start()
         tel = boards["telemetry"]
         clock = boards["clock"]
+        dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"])
+        # The handshake: every processor attached, built and ready before time starts.
+        while not all(int(getattr(clock, f"hb_{p}").read()[0]) > 0 for p in PROCESSORS):
+            dog.check(set())
+            wait_until(lambda: False, 0.005, bell=bells["recorder"])
+        startup = time.perf_counter() - wall0
+        t_run = time.perf_counter()
+        delay = cfg["wall"]["start_delay_s"] if cfg["run"]["clock"] == "wall" else 0.0
+        clock.start_ns.write(np.int64(time.monotonic_ns() + int(delay * 1e9)))
+        for p in PROCESSORS:
+            bells[p].ring()
         done: set[str] = set()
-        rss: dict[str, float] = {}
+        last: dict[str, dict] = {}
+        memory = _MemorySampler(procs)
         while len(done) < len(PROCESSORS):
             got_any = False
             for p in PROCESSORS:
@@ -80,14 +93,14 @@ def run_virtual(cfg: dict, out_dir: Path | None,
                     got_any = True
                     if topic == "done":
                         done.add(p)
-                        rss[p] = msg["peak_rss_mb"]
+                        last[p] = msg
                         continue
                     messages.setdefault(topic, []).append((t_ns, msg))
                     if rec is not None:
                         rec.write(topic, t_ns, msg)
-            for p, proc in procs.items():
-                if p not in done and proc.exitcode not in (None, 0):
-                    raise RigFaultError(f"{p} exited with status {proc.exitcode} during the run")
+            dog.check(done)
+            if not done:
+                memory.sample()
             if progress is not None:
                 progress(int(clock.wm_servo_dsp.read()[0]), n_ticks)
             if not got_any:
@@ -113,8 +126,66 @@ def run_virtual(cfg: dict, out_dir: Path | None,
             b.close()
             b.unlink()
     wall = time.perf_counter() - wall0 - startup
+    timing = {p: m["timing"] for p, m in last.items() if m.get("timing")}
     facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg["servo"]["period_s"],
              "startup_s": startup, "wall_time_s": wall, "trajectory": traj,
              "saturated_steps": None, "impacts": None,
-             "peak_rss_mb": {**rss, "launcher": peak_rss_mib()}}
+             "peak_rss_mb": {**{p: m["peak_rss_mb"] for p, m in last.items()},
+                             "launcher": peak_rss_mib()},
+             "pss_mb": memory.peak}
+    if timing:
+        facts["lateness_s"] = {p: t["lateness_s"] for p, t in timing.items()}
+        facts["deadline_misses"] = {p: t["deadline_misses"] for p, t in timing.items()}
     return messages, facts
+
+
+class _MemorySampler:
+    """The rig's memory as the sum of its processes' PSS, all read at one instant (a
+    forked process shares most pages with its parent, so their RSS add up to far more
+    than the rig uses). Keeps the sample with the largest total."""
+
+    EVERY_S = 0.5
+
+    def __init__(self, procs: dict[str, mp.Process]) -> None:
+        self.pids = {"launcher": os.getpid(), **{p: proc.pid for p, proc in procs.items()}}
+        self.peak: dict[str, float | None] | None = None
+        self._next = time.monotonic()
+
+    def sample(self) -> None:
+        if time.monotonic() < self._next:
+            return
+        self._next = time.monotonic() + self.EVERY_S
+        now = {p: pss_mib(pid) for p, pid in self.pids.items()}
+        if any(v is None for v in now.values()):
+            return
+        if self.peak is None or sum(now.values()) > sum(self.peak.values()):
+            self.peak = now
+
+
+class _Watchdog:
+    """Names the processor that died (its exit status) or hung (its heartbeat stopped
+    first: the others stop soon after, waiting for it). Every processor beats at least
+    once a servo period while the run goes on."""
+
+    def __init__(self, clock: Board, procs: dict[str, mp.Process], limit_s: float) -> None:
+        self.limit_s = limit_s
+        self.clock = clock
+        self.procs = procs
+        now = time.monotonic()
+        self.seen = {p: (-1, now) for p in procs}
+
+    def check(self, done: set[str]) -> None:
+        for p, proc in self.procs.items():
+            if p not in done and proc.exitcode not in (None, 0):
+                raise RigFaultError(f"{p} exited with status {proc.exitcode} during the run")
+        now = time.monotonic()
+        for p in self.procs:
+            beat = int(getattr(self.clock, f"hb_{p}").read()[0])
+            if beat != self.seen[p][0]:
+                self.seen[p] = (beat, now)
+        waiting = [p for p in self.procs if p not in done]
+        if waiting:
+            p = min(waiting, key=lambda w: self.seen[w][1])
+            quiet = now - self.seen[p][1]
+            if quiet > self.limit_s:
+                raise RigFaultError(f"{p} stopped answering (no heartbeat for {quiet:.1f} s)")

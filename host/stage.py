@@ -27,11 +27,22 @@ class HostStage:
     def step(self, k: int, records: np.ndarray) -> np.ndarray:
         """Forward records; the field writes landed by t_k+1 (in order)."""
         if records.size:
-            writes = self.core.forward(records)
+            writes = self.forward(records)
             if writes.size:
-                self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), force_field_message(writes))
                 self.held = writes if self.held.size == 0 else np.concatenate((self.held, writes))
         t1 = (k + 1) * self.T
         n = int(np.searchsorted(self.held["write_ns"], t1, "right")) if self.held.size else 0
         out, self.held = self.held[:n], self.held[n:]
         return out
+
+    def forward(self, records: np.ndarray, clock: Callable[[], int] | None = None
+                ) -> np.ndarray:
+        """The field writes for records, logged. With a clock (the wall clock's: it waits
+        out the modelled forwarding time and reads rig time), they carry the measured
+        time they land instead of the modelled one."""
+        writes = self.core.forward(records)
+        if writes.size:
+            if clock is not None:
+                writes["write_ns"] = clock()
+            self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), force_field_message(writes))
+        return writes

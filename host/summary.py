@@ -204,11 +204,16 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "xi_true": xi_true, "xi_hat_final": float(tick["xi_hat"][-1]),
         "beta_hat_final": [float(tick[f"beta{i}"][-1]) for i in (1, 2, 3)],
         "noise_30_40Hz_N": noise,
-        "deadline_misses": {}, "lost_records": 0,
+        "deadline_misses": facts.get("deadline_misses", {}),
+        "lateness_s": facts.get("lateness_s"),
+        "lost_records": 0,
         "faults": [{"code": f} for f in faults],
         "impacts_detected": sum(1 for _, e in messages.get("/servo/events", [])
                                 if e["kind"] == "law" and e["detail"] == "transition"),
         "torque_saturated_steps": facts.get("saturated_steps"),
         "peak_rss_mb": facts.get("peak_rss_mb"),
+        "pss_mb": facts.get("pss_mb"),
+        "rig_pss_mb": (sum(v for v in facts["pss_mb"].values() if v is not None)
+                       if facts.get("pss_mb") else None),
         "touches": len(touches),
     }

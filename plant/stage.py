@@ -56,11 +56,23 @@ class PlantStage:
         recs = p.advance(self.tau_prev, self.steps, tau, self.before)
         self.tau_prev = tau
         t_k = k * self.steps * to_ns(p.h)
-        self.sink(PLANT_TRUTH.topic, t_k, plant_truth_message(recs))
+        self._telemetry(t_k, recs)
+        return self.resolver(k + 1), self.analog()
+
+    def run_ahead(self, n_steps: int, tau: np.ndarray) -> np.ndarray:
+        """The wall clock's step: integrate n_steps from now under the newest torque
+        command; the analog rows (the lines up to the chunk's end)."""
+        p = self.plant
+        t0 = p.steps * to_ns(p.h)
+        self._telemetry(t0, p.advance(tau, n_steps))
+        return self.analog()
+
+    def _telemetry(self, t_ns: int, recs: np.ndarray) -> None:
+        p = self.plant
+        self.sink(PLANT_TRUTH.topic, t_ns, plant_truth_message(recs))
         mon = p.monitor
         for t_ev in mon.touches[self._touch:]:
             self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "touch"})
         for t_ev in mon.losses[self._loss:]:
             self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "loss"})
         self._touch, self._loss = len(mon.touches), len(mon.losses)
-        return self.resolver(k + 1), self.analog()

@@ -11,7 +11,7 @@ import sys
 import orjson
 
 from host.inline import run_inline
-from host.launcher import run_virtual
+from host.launcher import run_processes
 from shared.config import CONFIG_DIR, load_config
 
 
@@ -36,7 +36,7 @@ def main() -> int:
         for control in ("transition", "direct"):
             cfg = load_config([CONFIG_DIR / "modes" / f"mode{mode}.toml"],
                               [f"task.cycles={args.cycles}", f'servo.control="{control}"'])
-            virtual, fv = run_virtual(cfg, None)
+            virtual, fv = run_processes(cfg, None)
             inline, fi = run_inline(cfg, None)
             bad = channels_equal(virtual, inline)
             failed += bool(bad)

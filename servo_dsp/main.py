@@ -1,6 +1,12 @@
 """The servo DSP process: reads the downloaded table, then binds ServoStage to the motor
-and servo boards under the virtual clock. Per tick k: wait for the resolver reading of k
-and for the servo board to be final up to t_k, run the tick, publish the torque."""
+and servo boards.
+
+Virtual clock, per tick k: wait for the resolver reading of k and for the servo board to
+be final up to t_k, run the tick, publish the torque.
+Wall clock, per tick k at t_k = k T_s: read the newest resolver reading and force-field
+write, run the tick, and let the torque leave at t_k + dt (the DSP's modelled compute
+time) or as soon after as this machine manages; a torque out after t_k+1 is a missed
+deadline."""
 
 from __future__ import annotations
 
@@ -8,15 +14,25 @@ from servo_dsp.stage import ServoStage
 from shared.boards import rows_to_table
 from shared.dpram import RingReader, wait_until
 from shared.process import WAIT_S, Peer, RunSpec
+from shared.records import to_ns
 
 
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "servo_dsp")
-    motor, servo = peer.boards["motor"], peer.boards["servo"]
+    servo = peer.boards["servo"]
     if not wait_until(lambda: int(peer.clock.table_rows.read()[0]) > 0, WAIT_S, bell=peer.bell):
         raise TimeoutError("servo_dsp: no trajectory table was downloaded")
     table = rows_to_table(RingReader(servo.table).read(), spec.cfg["servo"]["period_s"])
     stage = ServoStage(spec.cfg, table, peer.sink)
+    start = peer.ready()
+    timing = _run_wall(spec, peer, stage, start) if peer.wall else _run_virtual(spec, peer,
+                                                                               stage)
+    stage.flush()
+    peer.finish(timing)
+
+
+def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage) -> None:
+    motor, servo = peer.boards["motor"], peer.boards["servo"]
     resolver = RingReader(motor.resolver)
     field = RingReader(servo.field)
     for k in range(spec.n_ticks):
@@ -30,6 +46,29 @@ def main(spec: RunSpec) -> None:
         torque = stage.step(k, row[0], writes[-1] if writes.size else None)
         motor.torque.write(torque)
         peer.publish(k + 1, "plant", "force_dsp")
-    stage.flush()
-    del resolver, field
-    peer.finish()
+        peer.beat()
+
+
+def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, start: int) -> dict:
+    motor, servo = peer.boards["motor"], peer.boards["servo"]
+    resolver = RingReader(motor.resolver, latest_only=True)
+    field = RingReader(servo.field, latest_only=True)
+    pacer = peer.pacer(start)
+    T = to_ns(spec.cfg["servo"]["period_s"])
+    dt = to_ns(spec.cfg["servo"]["compute_time_s"])
+    row = None
+    for k in range(spec.n_ticks):
+        pacer.sleep_until(k * T, record=False)
+        rows = resolver.read()  # the registers as they are now
+        if rows.size:
+            row = rows[-1]
+        if row is None:
+            raise RuntimeError("servo_dsp: no resolver reading at the first tick")
+        writes = field.read()
+        torque = stage.step(k, row, writes[-1] if writes.size else None,
+                            clock=lambda k=k: pacer.due(k * T + dt))
+        motor.torque.write(torque)  # sync: the ring's head moves after the slot is whole
+        pacer.finished((k + 1) * T)
+        peer.publish(k + 1)
+        peer.beat()
+    return pacer.report()

@@ -29,15 +29,20 @@ class ServoStage:
         self.field["sample_ns"] = -1
         self.period_ns = to_ns(cfg["servo"]["period_s"])
 
-    def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None) -> np.ndarray:
+    def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None,
+             clock: Callable[[], int] | None = None) -> np.ndarray:
         """Tick k with the resolver row of k and the newest field write landed by t_k
-        (None: the register has not changed). Returns the TORQUE row."""
+        (None: the register has not changed). Returns the TORQUE row. With a clock (the
+        wall clock's: it waits out dt and reads rig time), the output carries the
+        measured time it leaves instead of t_k + dt."""
         if field is not None:
             self.field = field
         f = self.field
         tau, tel = self.core.tick(TickInput(k, resolver["q"].copy(), resolver["qd"].copy(),
                                             f["force"].copy(), int(f["sample_ns"]),
                                             int(f["window"])))
+        if clock is not None:
+            tel["out_ns"] = clock()
         t_k = k * self.period_ns
         self.ticks.add(t_k, tel, float(self.table["contact_force"][min(k, self.n - 1)]))
         if tel["law"] != self.last_law:

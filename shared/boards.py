@@ -2,12 +2,14 @@
 part has exactly one writer; watermarks are tick counts ("all my output for ticks below w
 is written").
 
-clock    the watermarks of the four processors, the table size, the abort flag
+clock    the watermarks and heartbeats of the four processors, the table size, the
+         start instant (the handshake's go), the abort flag
 motor    torque commands (servo -> plant), resolver readings (plant -> servo)
 analog   the sensor's analog lines, one row per plant step (plant -> force DSP)
 force    force records (force DSP -> host)
 servo    force-field writes (host -> servo) and the downloaded trajectory table
 telemetry one mailbox per processor (-> the recorder)
+command  the host's command mailbox to the force DSP
 """
 
 from __future__ import annotations
@@ -27,19 +29,23 @@ TABLE_ROW = np.dtype([
 ])
 
 TELEMETRY_BYTES = 1 << 21
+COMMAND_BYTES = 1 << 12
 
 
 def layouts(table_rows: int) -> dict[str, tuple]:
     """Board name -> its parts, for a run whose table has table_rows rows."""
     return {
         "clock": tuple(RegisterSpec(f"wm_{p}", I64) for p in PROCESSORS)
-        + (RegisterSpec("table_rows", I64), RegisterSpec("abort", I64)),
+        + tuple(RegisterSpec(f"hb_{p}", I64) for p in PROCESSORS)
+        + (RegisterSpec("table_rows", I64), RegisterSpec("start_ns", I64),
+           RegisterSpec("abort", I64)),
         "motor": (RingSpec("torque", TORQUE, 64), RingSpec("resolver", RESOLVER, 64)),
         "analog": (RingSpec("lines", ANALOG, 2048),),
         "force": (RingSpec("records", FORCE_RECORD, 4096),),
         "servo": (RingSpec("field", FORCE_FIELD, 1024),
                   RingSpec("table", TABLE_ROW, max(1, table_rows))),
         "telemetry": tuple(MailboxSpec(p, TELEMETRY_BYTES) for p in PROCESSORS),
+        "command": (MailboxSpec("force_dsp", COMMAND_BYTES),),
     }
 
 

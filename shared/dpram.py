@@ -163,7 +163,9 @@ class RingReader:
     def __init__(self, ring: Ring, latest_only: bool = False) -> None:
         self.ring = ring
         self.latest_only = latest_only
-        self.next = ring.written if latest_only else 0
+        # "latest" reads like a register: the newest record is there even if it was
+        # written before this reader existed
+        self.next = max(0, ring.written - 1) if latest_only else 0
         self.lost = 0
 
     def read(self, max_records: int | None = None) -> np.ndarray:

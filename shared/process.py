@@ -1,8 +1,10 @@
 """What every processor's process main shares: attaching to the boards, its telemetry
-sink, and waiting on a watermark with a timeout (nothing may hang)."""
+sink, the start-up handshake, its heartbeat, and waiting on a watermark with a timeout
+(nothing may hang)."""
 
 from __future__ import annotations
 
+import gc
 import time
 from dataclasses import dataclass, field
 
@@ -11,6 +13,7 @@ import numpy as np
 from shared.board import Board
 from shared.boards import layouts
 from shared.dpram import Doorbell
+from shared.pacing import Pacer, tighten_timer_slack
 from shared.telemetry import Batcher
 
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
@@ -30,6 +33,21 @@ def peak_rss_mib() -> float:
     import resource
 
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def pss_mib(pid: int | str = "self") -> float | None:
+    """A process's proportional set size, MiB: pages shared with the other forked
+    processes count a share each, so the PSS of processes sampled at one instant add up
+    to what they really use (/proc/PID/smaps_rollup; None where the kernel does not give
+    it or the process is gone)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as f:
+            for line in f:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
 
 
 @dataclass
@@ -63,6 +81,43 @@ class Peer:
 
         self.sink = Batcher(emit, int(0.1e9))
         self._box = box
+        self._hb = getattr(self.clock, f"hb_{me}")
+        self.beats = 0
+        self.wall = spec.cfg["run"]["clock"] == "wall"
+
+    def ready(self) -> int:
+        """The start-up handshake: say I am attached and built (my first heartbeat), then
+        wait for the launcher's start instant, which it writes once every processor is
+        ready. Returns it (CLOCK_MONOTONIC ns; rig time 0 under the wall clock)."""
+        if self.wall:
+            tighten_timer_slack()
+        # Everything built so far lives to the end: keep the cyclic collector from walking
+        # it again (a full collection of numpy + numba's objects pauses for milliseconds).
+        gc.collect()
+        gc.freeze()
+        self.beat()
+        self.spec.bells["recorder"].ring()
+        start = self.clock.start_ns
+        abort = self.clock.abort
+        deadline = time.monotonic() + WAIT_S
+        while int(start.read()[0]) == 0:  # sync: the launcher writes it once, last
+            if int(abort.read()[0]) != 0:
+                raise SystemExit(3)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"{self.me}: the launcher never started the run")
+            self.bell.wait(0.01)
+        return int(start.read()[0])
+
+    def beat(self) -> None:
+        """One more heartbeat: the launcher's watchdog sees the counter advance."""
+        self.beats += 1
+        self._hb.write(np.int64(self.beats))
+
+    def pacer(self, start_ns: int) -> Pacer:
+        """My deadlines under the wall clock, from the handshake's start instant."""
+        abort = self.clock.abort
+        return Pacer(start_ns, int(round(self.spec.cfg["wall"]["spin_s"] * 1e9)),
+                     aborted=lambda: int(abort.read()[0]) != 0)
 
     def watermark(self, who: str) -> int:
         return int(getattr(self.clock, f"wm_{who}").read()[0])
@@ -92,9 +147,12 @@ class Peer:
             if producer_busy is None or not producer_busy():
                 self.bell.wait(0.001)
 
-    def finish(self) -> None:
+    def finish(self, timing: dict | None = None) -> None:
+        """Flush my telemetry and hand the recorder my last word: peak memory and, under
+        the wall clock, my deadline figures (Pacer.report)."""
         self.sink.flush()
-        self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib()}], wait_s=WAIT_S)
+        self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib(), "timing": timing}],
+                       wait_s=WAIT_S)
         self.spec.bells["recorder"].ring()
         for b in self.boards.values():
             b.close()

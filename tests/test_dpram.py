@@ -128,8 +128,11 @@ def test_latest_only_reader_skips_to_the_newest(segment):
     batch["a"] = np.arange(10)
     ring.write(batch)
     r = RingReader(ring, latest_only=True)
+    assert r.read()["a"].tolist() == [9]  # like a register: the value written before
+    assert r.read().size == 0             # nothing new since
+    batch["a"] += 10
     ring.write(batch)
-    assert r.read()["a"].tolist() == [9]
+    assert r.read()["a"].tolist() == [19]
 
 
 def _mail_writer(name: str, n: int) -> None:

@@ -107,7 +107,7 @@ def test_same_seed_same_run_other_seed_other_noise():
     (["run", "--set", "task.free2.radius_m=0.4", "--experiment", "free-motion-2"], "reach"),
     (["run", "--speed", "medium"], "--speed"),
     (["run", "--zeta", "-1"], "--zeta"),
-    (["run", "--clock", "wall"], "not built yet"),
+    (["run", "--clock", "wall", "--set", "wall.spin_s=-1"], "wall.spin_s"),
 ])
 def test_bad_runs_are_refused_with_one_line(args, needle, tmp_path):
     r = run_rig(*args, "--out", str(tmp_path), timeout=120)

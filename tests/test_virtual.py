@@ -11,7 +11,7 @@ import signal
 import pytest
 
 from host.inline import run_inline
-from host.launcher import RigFaultError, run_virtual
+from host.launcher import RigFaultError, run_processes
 from scripts.check_determinism import channels_equal
 from shared.config import CONFIG_DIR, load_config
 from shared.recorder import read_channels
@@ -45,7 +45,7 @@ def _rig_segments() -> list[str]:
 def test_virtual_multiprocess_run_equals_the_inline_run(mode, tmp_path):
     before = set(_rig_segments())
     cfg = _cfg(mode)
-    virtual, _ = run_virtual(cfg, tmp_path)
+    virtual, _ = run_processes(cfg, tmp_path)
     inline, _ = run_inline(cfg, None)
     assert channels_equal(virtual, inline) == []
     # and the log on disk holds exactly those messages, byte for byte
@@ -65,7 +65,7 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
                     killed.append(p.pid)
 
     with pytest.raises(RigFaultError, match="plant"):
-        run_virtual(_cfg(5), tmp_path, progress=kill_plant)
+        run_processes(_cfg(5), tmp_path, progress=kill_plant)
     assert killed
     assert set(_rig_segments()) == before
     msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
@@ -74,9 +74,9 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
 
 def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():
     cfg = _cfg(2, "task.cycles=1", "run.seed=11")
-    a, fa = run_virtual(cfg, None)
+    a, fa = run_processes(cfg, None)
     assert set(fa["peak_rss_mb"]) == {"plant", "force_dsp", "host", "servo_dsp", "launcher"}
-    b, _ = run_virtual(cfg, None)
+    b, _ = run_processes(cfg, None)
     assert channels_equal(a, b) == []
-    c, _ = run_virtual(_cfg(2, "task.cycles=1", "run.seed=12"), None)
+    c, _ = run_processes(_cfg(2, "task.cycles=1", "run.seed=12"), None)
     assert "/force_dsp/records" in channels_equal(a, c)  # the sensor noise changed

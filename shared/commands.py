@@ -1,0 +1,28 @@
+"""The host's commands to the force DSP (DESIGN.md: host --command mailbox--> force_dsp).
+The run-time executive decides how the sensor is sampled, filtered and zeroed; the DSP
+learns it from the command before time starts, not from its own copy of the config."""
+
+from __future__ import annotations
+
+import copy
+
+# What the host sets on the force DSP.
+FORCE_DSP_SETTINGS = ("rate_hz", "sync_with_servo", "phase_s", "filter", "block_length",
+                      "bias_samples")
+
+
+def force_dsp_setup(cfg: dict) -> dict:
+    """The host's set-up command for the force DSP: rate, filter length and bias."""
+    return {"cmd": "setup", **{k: cfg["force_dsp"][k] for k in FORCE_DSP_SETTINGS}}
+
+
+def apply_force_dsp_setup(cfg: dict, command: dict) -> dict:
+    """cfg with the force DSP's settings as the host commanded them."""
+    if command.get("cmd") != "setup":
+        raise ValueError(f"force_dsp: expected a setup command, got {command.get('cmd')!r}")
+    missing = [k for k in FORCE_DSP_SETTINGS if k not in command]
+    if missing:
+        raise ValueError(f"force_dsp: setup command lacks {', '.join(missing)}")
+    out = copy.deepcopy(cfg)
+    out["force_dsp"].update({k: command[k] for k in FORCE_DSP_SETTINGS})
+    return out

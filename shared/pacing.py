@@ -1,0 +1,100 @@
+"""The wall clock's timing policy: a processor's periodic work paced on absolute deadlines
+of CLOCK_MONOTONIC (one clock for every process on the machine), never "sleep(period)",
+so a late wake-up does not push every later period back. Each wake-up's lateness and
+each overrun (work of one period not done by the next deadline) is counted, as the real
+DSPs' watchdogs would.
+
+Rig time t is nanoseconds since the start instant the launcher writes once every process
+is attached and ready."""
+
+from __future__ import annotations
+
+import ctypes
+import time
+
+import numpy as np
+
+# Sleep this close to a deadline, then spin: the kernel's wake-up after a sleep is tens
+# of microseconds late even with a tight timer slack, and a short spin costs little.
+SPIN_NS = 20_000
+# Longest single sleep, so an abort is seen promptly.
+_NAP_S = 0.01
+_PR_SET_TIMERSLACK = 29
+
+
+def tighten_timer_slack(ns: int = 1_000) -> bool:
+    """Ask Linux to wake this process within ns of a timer (the default slack of 50 us
+    would be a fifth of the force DSP's 4 kHz period). False where it is not available."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+class Pacer:
+    """One process's deadlines: sleep_until() a deadline, then finished() when that
+    period's work is done (a miss if the next deadline has already passed)."""
+
+    def __init__(self, start_ns: int, spin_ns: int = SPIN_NS, capacity: int = 1 << 18,
+                 aborted=lambda: False) -> None:  # noqa: ANN001
+        self.start_ns = start_ns
+        self.spin_ns = spin_ns
+        self.max_late = 0
+        self._late = np.zeros(capacity, np.int64)
+        self._n = 0
+        self.wakeups = 0
+        self.misses = 0
+        self._aborted = aborted
+
+    def now(self) -> int:
+        """Rig time, ns."""
+        return time.monotonic_ns() - self.start_ns
+
+    def sleep_until(self, t_ns: int, record: bool = True) -> int:
+        """Block until rig time t_ns; returns how late this wake-up was (ns, >= 0), and
+        counts it in the lateness figures if record. Raises SystemExit(3) if the
+        launcher aborts while waiting."""
+        target = self.start_ns + t_ns
+        while True:
+            left = target - time.monotonic_ns()
+            if left <= self.spin_ns:
+                break
+            if self._aborted():
+                raise SystemExit(3)
+            time.sleep(min(_NAP_S, (left - self.spin_ns) * 1e-9))
+        while time.monotonic_ns() < target:  # the last few microseconds
+            pass
+        late = time.monotonic_ns() - target
+        if record:
+            self._record(late)
+        return late
+
+    def due(self, t_ns: int) -> int:
+        """An output due at rig time t_ns: wait for it if early, and count how late it
+        is; returns the rig time it leaves."""
+        self.sleep_until(t_ns)
+        return self.now()
+
+    def _record(self, late: int) -> None:
+        self.max_late = max(self.max_late, late)
+        if self._n == self._late.size:  # keep a bounded, evenly thinned history
+            self._late[: self._n // 2] = self._late[: self._n : 2]
+            self._n //= 2
+        self._late[self._n] = late
+        self._n += 1
+        self.wakeups += 1
+
+    def finished(self, next_deadline_ns: int) -> bool:
+        """This period's work is done; True (and counted) if it overran next_deadline_ns."""
+        if self.now() > next_deadline_ns:
+            self.misses += 1
+            return True
+        return False
+
+    def report(self) -> dict:
+        """{"lateness_s": {p50, p99, max}, "deadline_misses": n, "wakeups": n}."""
+        late = self._late[: self._n] * 1e-9
+        stats = ({"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                  "max": self.max_late * 1e-9} if late.size else None)
+        return {"lateness_s": stats, "deadline_misses": self.misses, "wakeups": self.wakeups}
