@@ -100,7 +100,55 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output folder (default runs/latest)")
     run.add_argument("--json", action="store_true", help="print summary.json on stdout")
     _add_config_flags(run)
+    _add_bench(sub)
     return parser
+
+
+def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers type
+    bench = sub.add_parser("bench", help="the thesis's comparisons: modes, transition",
+                           description="Benchmarks made of many rig runs.")
+    kinds = bench.add_subparsers(dest="bench", required=True, parser_class=_Parser)
+    modes = kinds.add_parser(
+        "modes", help="the five integration modes side by side",
+        description="The five integration modes on the wall-transition task (zeta about "
+        "5 mm), each over many contacts whose timing against the servo tick is random: the "
+        "wall's place jittered by +-0.25 mm and the force clock's phase drawn uniformly, "
+        "both seeded. Each contact is one rig run, stopped 1.6 s after the planned touch. "
+        "Prints a Markdown table (delays in ms: min / p50 / max, beside SPEC.md's formulas "
+        "and whether the measurement falls inside them) and the thesis's findings as "
+        "measured; writes modes.json, modes.csv, modes.md, transients.png and spectra.png "
+        "to --out.")
+    modes.add_argument("--contacts", type=_positive_int("--contacts"), default=20, metavar="N",
+                       help="contacts per mode and force rate (default 20)")
+    modes.add_argument("--force-rates", metavar="HZ,HZ,...",
+                       type=_rate_list, help="run modes 2, 4 and 5 at each of these force "
+                       "rates (e.g. 250,1000,3000) instead of their configured one")
+    trans = kinds.add_parser(
+        "transition", help="transition control against direct switch",
+        description="Direct switch against transition control over zeta = 0, 2.5, 5 and "
+        "7.5 mm at both speeds, one full cycle each: peak normal force, rebounds and the "
+        "force error L2 norm (the thesis's two summary tables). Writes transition.json, "
+        ".csv, .md and transition.png to --out.")
+    for p in (modes, trans):
+        p.add_argument("--clock", choices=("inline", "virtual", "wall"), default="virtual",
+                       help="the clock of every run (default virtual; inline gives the same "
+                       "figures, faster; wall measures this machine's real delays)")
+        p.add_argument("--seed", type=_positive_int("--seed", allow_zero=True), default=1,
+                       metavar="N", help="seed of the jitter and the noise (default 1)")
+        p.add_argument("--out", metavar="DIR", help="output folder (default runs/bench-KIND)")
+        p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
+        _add_config_flags(p)
+
+
+def _rate_list(text: str) -> list[float]:
+    try:
+        rates = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--force-rates: {text!r} is not a list of numbers") \
+            from None
+    if not rates or any(not 1.0 <= r <= 20000.0 for r in rates):
+        raise argparse.ArgumentTypeError("--force-rates: each rate must be 1..20000 Hz")
+    return rates
 
 
 def experiments() -> list[str]:
@@ -254,7 +302,67 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run}
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from host import bench
+    from host.inline import run_inline
+    from host.launcher import RigFaultError, run_processes
+
+    out = Path(args.out or f"runs/bench-{args.bench}")
+    sets = [*args.overrides, f"run.clock={args.clock}"]
+    load_config(args.config, sets)  # refuse a bad --config or --set before the first run
+
+    def runner(cfg: dict) -> tuple[dict, dict]:
+        fn = run_inline if cfg["run"]["clock"] == "inline" else run_processes
+        return fn(cfg, None)
+
+    if args.bench == "modes":
+        n_rates = len(args.force_rates) if args.force_rates else 1
+        total = args.contacts * (len(bench.MODES) - len(bench.RATE_MODES)
+                                 + len(bench.RATE_MODES) * n_rates)
+    else:
+        total = 2 * 2 * len(bench.TRANSITION_ZETAS_M)
+    out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=total, desc=f"bench {args.bench}", unit="run", file=sys.stderr,
+              disable=None, leave=False) as bar:
+        try:
+            if args.bench == "modes":
+                results = bench.bench_modes(runner, args.contacts, args.seed, args.force_rates,
+                                            sets, args.config, bar.update)
+                rows = bench.mode_rows(results)
+                table, findings = bench.modes_markdown(rows), bench.mode_findings(rows)
+                from host.bench_plots import save_mode_plots
+
+                written = save_mode_plots(results, out)
+            else:
+                rows = bench.bench_transition(runner, args.seed, sets, args.config, bar.update)
+                table = bench.transition_markdown(rows)
+                findings = bench.transition_findings(rows)
+                from host.bench_plots import save_transition_plot
+
+                written = [save_transition_plot(rows, out)]
+        except RigFaultError as e:
+            print(f"error: rig bench: {e}", file=sys.stderr)
+            return 1
+    name = args.bench
+    (out / f"{name}.json").write_text(json.dumps(rows, indent=2) + "\n")
+    bench.write_csv(rows, out / f"{name}.csv")
+    (out / f"{name}.md").write_text(table + "\n\n" + "\n".join(f"- {f}" for f in findings)
+                                    + "\n")
+    written = [out / f"{name}.json", out / f"{name}.csv", out / f"{name}.md", *written]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(table)
+    print()
+    for f in findings:
+        print(f"- {f}")
+    print(f"\nwritten: {', '.join(str(p) for p in written)}")
+    return 0
+
+
+_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run, "bench": _cmd_bench}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

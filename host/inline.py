@@ -52,6 +52,15 @@ def check_timing(cfg: dict) -> None:
         raise ConfigError("servo.period_s must be a whole multiple of host.poll_period_s")
 
 
+def run_ticks(cfg: dict, table_ticks: int) -> int:
+    """How many servo ticks the run lasts: the whole downloaded table, or the first
+    run.duration_s of it (benchmarks that only need the impact stop early)."""
+    d = cfg["run"]["duration_s"]
+    if d <= 0:
+        return table_ticks
+    return max(1, min(table_ticks, int(round(d / cfg["servo"]["period_s"]))))
+
+
 def table_of(traj) -> dict:  # noqa: ANN001
     """The downloaded trajectory as the servo DPRAM's table."""
     return {"q": traj.q, "qd": traj.qd, "qdd": traj.qdd, "phase": traj.phase,
@@ -73,7 +82,8 @@ class InlineRig:
         def out(topic: str, t_ns: int, msg: dict) -> None:
             self.sink(topic, t_ns, msg)
 
-        n = len(self.traj)
+        n = run_ticks(cfg, len(self.traj))
+        self.n_ticks = n
         self.plant = PlantStage(cfg, self.traj.q[0], self.traj.qd[0], out)
         self.dsp = ForceDspStage(cfg, n, out)
         self.host = HostStage(cfg, out)
@@ -93,7 +103,7 @@ class InlineRig:
     def run(self, progress: Callable[[int, int], None] | None = None,
             ticks: int | None = None) -> dict:
         """Run every tick of the table (or the first `ticks`); returns run facts."""
-        n_ticks = len(self.traj) if ticks is None else ticks
+        n_ticks = self.n_ticks if ticks is None else ticks
         wall0 = time.perf_counter()
         resolver, rows = self.plant.initial()
         self.dsp.receive(rows)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from force_dsp.main import main as force_dsp_main
-from host.inline import check_timing, table_of
+from host.inline import check_timing, run_ticks, table_of
 from host.main import main as host_main
 from host.trajectory import generate
 from plant.main import main as plant_main
@@ -47,8 +47,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
     check_timing(cfg)
     traj = generate(cfg)
     table = table_of(traj)
-    n_ticks = len(traj)
-    lay = layouts(n_ticks)
+    n_ticks = run_ticks(cfg, len(traj))
+    lay = layouts(len(traj))
     token = f"rig{os.getpid()}_{secrets.token_hex(4)}"
     boards: dict[str, Board] = {}
     procs: dict[str, mp.Process] = {}
@@ -58,7 +58,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
         for name, parts in lay.items():
             boards[name] = Board.create(f"{token}_{name}", parts)
         bells = {p: Doorbell(_CTX) for p in (*PROCESSORS, "recorder")}
-        spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, n_ticks, n_ticks,
+        spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, len(traj), n_ticks,
                        bells, traj.q[0].copy(), traj.qd[0].copy())
         targets = {"plant": (plant_main, (spec,)), "force_dsp": (force_dsp_main, (spec,)),
                    "host": (host_main, (spec, table)), "servo_dsp": (servo_main, (spec,))}

@@ -120,6 +120,7 @@ _RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "impact.angles_deg": (0.0, 90.0, False),
     "run.seed": (0, 2**63 - 1, True),
     "run.watchdog_s": (0.0, 3600.0, False),
+    "run.duration_s": (0.0, None, True),
     "wall.plant_chunk_s": (1e-6, 0.1, True),
     "wall.spin_s": (0.0, 0.01, True),
     "wall.start_delay_s": (0.0, 10.0, True),

@@ -1,0 +1,430 @@
+"""`rig bench`: the thesis's two comparisons, measured on the rig.
+
+modes       the five integration modes on the wall-transition task, each over many
+            contacts whose timing against the servo tick is random (the wall's location
+            jittered by a fraction of a millimetre and the force clock's phase drawn
+            uniformly, both seeded), against the delay formulas of SPEC.md section 4;
+transition  transition control against direct switch over zeta and both speeds.
+
+Each contact is a full rig run (the virtual clock by default), cut off once the contact
+has settled (run.duration_s): what happens after does not enter these figures.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from host.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
+from shared.config import CONFIG_DIR, load_config
+
+MODES = (1, 2, 3, 4, 5)
+RATE_MODES = (2, 4, 5)  # the modes whose force rate --force-rates sets
+ZETA_M = 0.005
+ZETA_JITTER_M = 2.5e-4  # +- around ZETA_M: moves the touch by several servo ticks
+SETTLE_S = 1.6  # run this long after the planned first touch: impact, rise, 1 s steady
+TRANSIENT_S = (-0.02, 0.30)  # the force transient kept for the overlay, around the touch
+TRANSIENT_STEP_S = 2e-4
+TOLERANCE_S = 5e-5  # measured figures within this of a formula bound count as inside
+
+Runner = Callable[[dict], tuple[dict, dict]]
+
+
+def thesis_delays_s(cfg: dict) -> dict[str, list[float]]:
+    """SPEC.md section 4's analytic ranges for this config's mode, evaluated with its own
+    t_s, T_s, dt and dT_f (the filter's group delay). The formulas take the host's
+    forwarding and the DSP's processing as instantaneous."""
+    T = cfg["servo"]["period_s"]
+    dt = cfg["servo"]["compute_time_s"]
+    d = cfg["force_dsp"]
+    ts = T if d["sync_with_servo"] else 1.0 / d["rate_hz"]
+    dTf = filter_delay_s(cfg)
+    mode = cfg["mode"]["number"]
+    sample = {1: [T + dt, T + dt], 2: [dt, ts + dt], 3: [dt + dTf, T + dt + dTf],
+              4: [dt + dTf, ts + dt + dTf], 5: [dt + dTf, ts + dt + dTf]}[mode]
+    switch = {1: [T + dt, T + dt], 2: [ts + dt, ts + dt], 3: [dTf + dt, 2 * T + dTf + dt],
+              4: [dTf + dt, dTf + T + dt], 5: [dt, T + dt]}[mode]
+    return {"sample_delay_s": sample, "switching_delay_s": switch}
+
+
+def samples_behind(cfg: dict, window: np.ndarray) -> np.ndarray:
+    """How many raw samples the force each tick used averages: the host's window times
+    the samples in each DSP record (a block in mode 3, else one)."""
+    d = cfg["force_dsp"]
+    per_record = d["block_length"] if d["filter"] == "block" else 1
+    return np.maximum(window, 1) * per_record
+
+
+def mean_sample_ns(cfg: dict, tick: dict) -> np.ndarray:
+    """Per tick, the mean sample time of the raw samples behind the force it used."""
+    d = cfg["force_dsp"]
+    ts = cfg["servo"]["period_s"] if d["sync_with_servo"] else 1.0 / d["rate_hz"]
+    n = samples_behind(cfg, tick["window"])
+    return tick["sample_ns"] - (n - 1) * ts * 1e9 / 2.0
+
+
+def measured_filter_delay_s(cfg: dict, tick: dict) -> np.ndarray:
+    """Per tick, the age the filtering adds to the force the servo used: the mean age of
+    the samples behind it, less the age of the newest raw sample the DSP had taken in
+    time to reach that tick unfiltered (published, polled, forwarded). A block average
+    thus pays for holding its block; a sliding average only its group delay."""
+    d = cfg["force_dsp"]
+    T = round(cfg["servo"]["period_s"] * 1e9)
+    valid = tick["sample_ns"] >= 0
+    if d["sync_with_servo"]:
+        ts = T
+        phase = 0
+    else:
+        ts = round(1e9 / d["rate_hz"])
+        phase = round(d["phase_s"] * 1e9)
+    mean_sample = mean_sample_ns(cfg, tick)[valid]
+    # the newest sample that an unfiltered chain (DSP compute, one poll, forwarding) gets
+    # to the servo by the tick
+    chain = round((d["compute_time_s"] + cfg["host"]["poll_period_s"]
+                   + cfg["host"]["forward_time_s"]) * 1e9)
+    t_k = tick["k"][valid] * T
+    newest_raw = phase + np.floor((t_k - chain - phase) / ts) * ts
+    if d["sync_with_servo"]:
+        newest_raw = t_k - T  # mode 1: the sample of the tick before, by construction
+    return np.maximum(newest_raw - mean_sample, 0.0) * 1e-9
+
+
+@dataclass
+class Contact:
+    """One contact's figures and the signals the plots need."""
+
+    summary: dict
+    sample_delays: np.ndarray  # output minus the newest sample used (DESIGN.md)
+    force_ages: np.ndarray     # output minus the mean sample time behind the force used
+    filter_delays: np.ndarray
+    transient_t: np.ndarray  # s since the true first touch
+    transient_f: np.ndarray  # true normal force, N
+    steady_f: np.ndarray     # the force the servo read, once per tick, in steady contact
+
+
+def _contact(cfg: dict, messages: dict, facts: dict) -> Contact:
+    s = summarize(cfg, messages, facts)
+    tick = concat(messages, "/servo/tick")
+    truth = concat(messages, "/plant/truth")
+    valid = tick["sample_ns"] >= 0
+    delays = (tick["out_ns"][valid] - tick["sample_ns"][valid]) * 1e-9
+    ages = (tick["out_ns"][valid] - mean_sample_ns(cfg, tick)[valid]) * 1e-9
+    grid = np.arange(TRANSIENT_S[0], TRANSIENT_S[1], TRANSIENT_STEP_S)
+    if s["first_contact_s"] is not None:
+        f = np.interp(grid + s["first_contact_s"], truth["t_ns"] * 1e-9,
+                      truth["f_n"].astype(float))
+    else:
+        f = np.full(grid.size, np.nan)
+    law = tick["law"]
+    cons = np.flatnonzero(law == CONSTRAINED)
+    steady = cons[tick["t_ns"][cons] >= tick["t_ns"][cons[0]] + 0.5e9] if cons.size else cons
+    return Contact(s, delays, ages, measured_filter_delay_s(cfg, tick), grid, f,
+                   tick["f_n"][steady].astype(float))
+
+
+@dataclass
+class ModeResult:
+    """Every contact of one mode at one force rate."""
+
+    mode: int
+    rate_hz: float
+    cfg: dict
+    contacts: list[Contact] = field(default_factory=list)
+
+
+def mode_config(mode: int, rate_hz: float | None, overrides: Sequence[str] = (),
+                files: Sequence[str | Path] = ()) -> dict:
+    """The wall-transition task in this mode (at rate_hz if given), with the user's
+    config files laid over it and then the overrides."""
+    sets = list(overrides)
+    if rate_hz is not None:
+        sets.append(f"force_dsp.rate_hz={rate_hz}")
+    return load_config([CONFIG_DIR / "experiments" / "wall-transition.toml",
+                        CONFIG_DIR / "modes" / f"mode{mode}.toml", *files], sets)
+
+
+def contact_overrides(cfg: dict, i: int, seed: int) -> list[str]:
+    """Contact i's jitter: the wall's true place and the force clock's phase (seeded).
+    Contact i draws the same numbers in every mode, so the modes are compared on the same
+    contacts (common random numbers) and their differences are not sampling noise."""
+    rng = np.random.default_rng([seed, i])
+    zeta = ZETA_M + rng.uniform(-ZETA_JITTER_M, ZETA_JITTER_M)
+    phase = rng.uniform(0.0, 1.0)
+    sets = [f"plant.wall.zeta_m={zeta:.9f}", f"run.seed={seed * 1000 + i}"]
+    if not cfg["force_dsp"]["sync_with_servo"]:
+        # over a whole publication period: a block of 8 at 2 kHz spans a servo period, so
+        # its phase against the tick decides how long the servo waits for it
+        sets.append(f"force_dsp.phase_s={phase * publish_period_s(cfg):.9f}")
+    return sets
+
+
+def _touch_time_s(cfg: dict) -> float:
+    """When the plan meets the believed wall (A): the latest a jittered wall is touched."""
+    from host.trajectory import generate
+
+    traj = generate(cfg)
+    first = np.flatnonzero(traj.phase == 2)
+    return float(first[0] * cfg["servo"]["period_s"]) if first.size else 0.0
+
+
+def bench_modes(runner: Runner, contacts: int, seed: int, rates: Sequence[float] | None,
+                overrides: Sequence[str] = (), files: Sequence[str | Path] = (),
+                tick: Callable[[], None] | None = None) -> list[ModeResult]:
+    """Run every mode (modes 2, 4 and 5 at each of rates, if given) over `contacts`
+    jittered contacts."""
+    plan: list[tuple[int, float | None]] = []
+    for m in MODES:
+        if rates and m in RATE_MODES:
+            plan += [(m, float(r)) for r in rates]
+        else:
+            plan.append((m, None))
+    results = []
+    duration = None
+    for mode, rate in plan:
+        base = mode_config(mode, rate, overrides, files)
+        if duration is None:
+            duration = _touch_time_s(base) + SETTLE_S
+        res = ModeResult(mode, base["force_dsp"]["rate_hz"], base)
+        for i in range(contacts):
+            # the user's --set last: it may shorten or lengthen the runs, for one
+            cfg = mode_config(mode, rate, [*contact_overrides(base, i, seed),
+                                           f"run.duration_s={duration}", *overrides], files)
+            messages, facts = runner(cfg)
+            res.contacts.append(_contact(cfg, messages, facts))
+            if tick is not None:
+                tick()
+        results.append(res)
+    return results
+
+
+def _stats(x: Iterable[float | None]) -> dict | None:
+    v = np.array([float(a) for a in x if a is not None and math.isfinite(a)])
+    if v.size == 0:
+        return None
+    return {"min": float(v.min()), "p50": float(np.median(v)), "max": float(v.max())}
+
+
+def _median(x: Iterable[float | None]) -> float | None:
+    s = _stats(x)
+    return None if s is None else s["p50"]
+
+
+def verdict(measured: dict | None, formula: Sequence[float]) -> str:
+    """Whether a measured {min, p50, max} lies inside a formula's [lo, hi]."""
+    if measured is None:
+        return "no data"
+    lo, hi = formula
+    below = lo - measured["min"]
+    above = measured["max"] - hi
+    if below <= TOLERANCE_S and above <= TOLERANCE_S:
+        return "within"
+    parts = []
+    if below > TOLERANCE_S:
+        parts.append(f"min {below * 1e3:.2f} ms below")
+    if above > TOLERANCE_S:
+        parts.append(f"max {above * 1e3:.2f} ms above")
+    return ", ".join(parts)
+
+
+def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
+    """One row per mode and force rate (the --json objects)."""
+    rows = []
+    for r in results:
+        c = r.contacts
+        sample = _stats(np.concatenate([x.sample_delays for x in c]))
+        age = _stats(np.concatenate([x.force_ages for x in c]))
+        switch = _stats(x.summary["switching_delay_s"] for x in c)
+        formula = thesis_delays_s(r.cfg)
+        peaks = [x.summary["peak_normal_force_N"] for x in c]
+        rows.append({
+            "mode": r.mode, "force_rate_hz": r.rate_hz, "contacts": len(c),
+            "sample_delay_s": sample, "switching_delay_s": switch,
+            "formula_sample_delay_s": formula["sample_delay_s"],
+            "formula_switching_delay_s": formula["switching_delay_s"],
+            "sample_delay_vs_formula": verdict(sample, formula["sample_delay_s"]),
+            "force_age_s": age,
+            "force_age_vs_formula": verdict(age, formula["sample_delay_s"]),
+            "switching_delay_vs_formula": verdict(switch, formula["switching_delay_s"]),
+            "filter_delay_s": _median(np.concatenate([x.filter_delays for x in c])),
+            "filter_group_delay_s": filter_delay_s(r.cfg),
+            "switching_delays_s": [x.summary["switching_delay_s"] for x in c],
+            "peak_normal_forces_N": peaks,
+            "peak_normal_force_N": _median(peaks),
+            "peak_normal_force_range_N": [float(min(peaks)), float(max(peaks))],
+            "rebounds_max": max(x.summary["rebounds"] for x in c),
+            "force_rise_time_s": _median(x.summary["force_rise_time_s"] for x in c),
+            "force_overshoot_pct": _median(x.summary["force_overshoot_pct"] for x in c),
+            "noise_30_40Hz_N": _median(x.summary["noise_30_40Hz_N"] for x in c),
+        })
+    return rows
+
+
+TRANSITION_ZETAS_M = (0.0, 0.0025, 0.005, 0.0075)
+
+
+def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
+                     files: Sequence[str | Path] = (),
+                     tick: Callable[[], None] | None = None) -> list[dict]:
+    """Direct switch against transition control: every zeta, both speeds (one full cycle
+    each, as the thesis's tables)."""
+    rows = []
+    for speed in ("low", "high"):
+        for zeta in TRANSITION_ZETAS_M:
+            for control in ("transition", "direct"):
+                cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml", *files],
+                                  [*overrides, f"task.speed={speed}", f"plant.wall.zeta_m={zeta}",
+                                   f"servo.control={control}", f"run.seed={seed}"])
+                s = summarize(cfg, *runner(cfg))
+                rows.append({"zeta_m": zeta, "speed": speed, "control": control,
+                             "peak_normal_force_N": s["peak_normal_force_N"],
+                             "rebounds": s["rebounds"], "force_error_l2": s["force_error_l2"],
+                             "switch_s": s["switch_s"],
+                             "first_contact_s": s["first_contact_s"]})
+                if tick is not None:
+                    tick()
+    return rows
+
+
+def transition_findings(rows: Sequence[dict]) -> list[str]:
+    """The thesis's claims, checked against these rows, one line each."""
+    out = []
+    for speed in ("low", "high"):
+        for zeta in TRANSITION_ZETAS_M:
+            if zeta == 0:
+                continue
+            tr = next(r for r in rows if r["speed"] == speed and r["zeta_m"] == zeta
+                      and r["control"] == "transition")
+            di = next(r for r in rows if r["speed"] == speed and r["zeta_m"] == zeta
+                      and r["control"] == "direct")
+            lower = tr["peak_normal_force_N"] < di["peak_normal_force_N"]
+            out.append(f"{speed} speed, zeta {zeta * 1e3:.1f} mm: transition peak "
+                       f"{tr['peak_normal_force_N']:.1f} N vs direct "
+                       f"{di['peak_normal_force_N']:.1f} N ({'lower' if lower else 'NOT lower'}),"
+                       f" rebounds {tr['rebounds']} vs {di['rebounds']}"
+                       f"{'' if tr['rebounds'] <= 1 else ' (MORE than one)'}")
+    return out
+
+
+def mode_findings(rows: Sequence[dict]) -> list[str]:
+    """The comparisons the thesis reports between modes, as this run measured them."""
+    by = {(r["mode"], r["force_rate_hz"]): r for r in rows}
+    default = {}
+    for r in rows:  # each mode at its own configured rate (the first listed otherwise)
+        default.setdefault(r["mode"], r)
+    out = []
+    m1, m2 = default.get(1), default.get(2)
+    if m1 and m2 and m1["sample_delay_s"] and m2["sample_delay_s"]:
+        a, b = m2["sample_delay_s"]["p50"], m1["sample_delay_s"]["p50"]
+        out.append(f"mode 2 at {m2['force_rate_hz']:.0f} Hz: sample delay p50 {a * 1e3:.2f} ms"
+                   f" vs mode 1 {b * 1e3:.2f} ms ({'lower' if a < b else 'NOT lower'})")
+    if 3 in default:
+        fd = {m: r["filter_delay_s"] for m, r in default.items() if r["filter_delay_s"] is not None}
+        nz = {m: r["noise_30_40Hz_N"] for m, r in default.items()
+              if r["noise_30_40Hz_N"] is not None}
+        big = max(fd, key=fd.get) if fd else None
+        quiet = min(nz, key=nz.get) if nz else None
+        out.append(f"largest filter delay: mode {big} ({fd[big] * 1e3:.2f} ms); mode 3 "
+                   f"{fd.get(3, float('nan')) * 1e3:.2f} ms"
+                   f" ({'as the thesis' if big == 3 else 'NOT mode 3'})")
+        same = "as the thesis" if quiet == 3 else "NOT mode 3"
+        out.append(f"smallest 30-40 Hz content: mode {quiet} ({nz[quiet]:.4f} N); mode 3 "
+                   f"{nz.get(3, float('nan')):.4f} N ({same})")
+    m4, m5 = default.get(4), default.get(5)
+    if m4 and m5 and m4["switching_delays_s"] and m5["switching_delays_s"]:
+        out.append("mode 5 vs mode 4 on the same contacts: "
+                   + _paired("switching delay", m5["switching_delays_s"],
+                             m4["switching_delays_s"], 1e3, "ms", "shorter")
+                   + "; " + _paired("peak", m5["peak_normal_forces_N"],
+                                    m4["peak_normal_forces_N"], 1.0, "N", "lower"))
+    for m in RATE_MODES:
+        rs = sorted((r for (mm, _), r in by.items() if mm == m), key=lambda r: r["force_rate_hz"])
+        if len(rs) > 1:
+            desc = ", ".join(f"{r['force_rate_hz']:.0f} Hz: rise {r['force_rise_time_s'] * 1e3:.1f}"
+                             f" ms / peak {r['peak_normal_force_N']:.1f} N / switch "
+                             f"{r['switching_delay_s']['p50'] * 1e3:.2f} ms" for r in rs)
+            out.append(f"mode {m} by force rate: {desc}")
+    return out
+
+
+def _paired(what: str, a: Sequence[float | None], b: Sequence[float | None], scale: float,
+            unit: str, better: str) -> str:
+    """a against b contact by contact: how often a is below, equal, above; the means."""
+    pairs = [(x, y) for x, y in zip(a, b, strict=True) if x is not None and y is not None]
+    if not pairs:
+        return f"{what}: no data"
+    x, y = np.array(pairs).T
+    tol = 1e-9 if unit == "ms" else 1e-3
+    lo, eq = int(np.sum(x < y - tol)), int(np.sum(np.abs(x - y) <= tol))
+    verdict = better if np.mean(x) < np.mean(y) - tol else f"NOT {better}"
+    return (f"{what} {better} in {lo}, equal in {eq}, {'longer' if unit == 'ms' else 'higher'} "
+            f"in {len(pairs) - lo - eq} of {len(pairs)}; mean {np.mean(x) * scale:.2f} vs "
+            f"{np.mean(y) * scale:.2f} {unit} ({verdict})")
+
+
+def _ms(x: float | None) -> str:
+    return "-" if x is None else f"{x * 1e3:.2f}"
+
+
+def _range_ms(s: dict | None) -> str:
+    if s is None:
+        return "-"
+    return f"{s['min'] * 1e3:.2f} / {s['p50'] * 1e3:.2f} / {s['max'] * 1e3:.2f}"
+
+
+def modes_markdown(rows: Sequence[dict]) -> str:
+    """The mode comparison as a Markdown table (delays in ms: min / p50 / max)."""
+    head = ("| mode | force rate Hz | contacts | sample delay ms | force age ms | formula ms "
+            "| vs formula (delay; age) | switching delay ms | formula ms | vs formula "
+            "| filter delay ms (group) | peak N | rise ms | overshoot % | 30-40 Hz N |")
+    lines = [head, "|" + "---|" * 15]
+    for r in rows:
+        fs, fw = r["formula_sample_delay_s"], r["formula_switching_delay_s"]
+        lines.append(
+            f"| {r['mode']} | {r['force_rate_hz']:.0f} | {r['contacts']} "
+            f"| {_range_ms(r['sample_delay_s'])} | {_range_ms(r['force_age_s'])} "
+            f"| {fs[0] * 1e3:.2f}-{fs[1] * 1e3:.2f} "
+            f"| {r['sample_delay_vs_formula']}; {r['force_age_vs_formula']} "
+            f"| {_range_ms(r['switching_delay_s'])} | {fw[0] * 1e3:.2f}-{fw[1] * 1e3:.2f} "
+            f"| {r['switching_delay_vs_formula']} "
+            f"| {_ms(r['filter_delay_s'])} ({_ms(r['filter_group_delay_s'])}) "
+            f"| {r['peak_normal_force_N']:.1f} | {_ms(r['force_rise_time_s'])} "
+            f"| {r['force_overshoot_pct']:.1f} | {r['noise_30_40Hz_N']:.4f} |")
+    return "\n".join(lines)
+
+
+def transition_markdown(rows: Sequence[dict]) -> str:
+    """The thesis's two tables in one: peak force and rebounds per zeta, speed, control."""
+    lines = ["| speed | zeta mm | control | peak N | rebounds | force error L2 (N s^0.5) |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        l2 = "-" if r["force_error_l2"] is None else f"{r['force_error_l2']:.2f}"
+        lines.append(f"| {r['speed']} | {r['zeta_m'] * 1e3:.1f} | {r['control']} "
+                     f"| {r['peak_normal_force_N']:.1f} | {r['rebounds']} | {l2} |")
+    return "\n".join(lines)
+
+
+def write_csv(rows: Sequence[dict], path: Path) -> None:
+    """Flat CSV: nested {min, p50, max} and [lo, hi] fields become one column each."""
+    import csv
+
+    flat = []
+    for r in rows:
+        f: dict = {}
+        for k, v in r.items():
+            if isinstance(v, dict):
+                f.update({f"{k}_{kk}": vv for kk, vv in v.items()})
+            elif isinstance(v, list):
+                f.update({f"{k}_{i}": vv for i, vv in enumerate(v)})
+            else:
+                f[k] = v
+        flat.append(f)
+    keys = list(dict.fromkeys(k for f in flat for k in f))
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, keys)
+        w.writeheader()
+        w.writerows(flat)
+

@@ -1,0 +1,125 @@
+"""`rig bench`: the formulas it sets beside the measurements, the jitter that makes the
+contacts fall anywhere in the servo tick, the measured filter delay, and short real
+benches through the CLI (the figures themselves belong to the benchmark, not here)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from host import bench
+from tests.conftest import run_rig
+
+MS = 1e-3
+
+
+@pytest.mark.parametrize("mode, sample, switch", [
+    # SPEC.md section 4 with T_s = 4 ms, dt = 0.6 ms; modes 3-5 at 2 kHz, dT_f = 3.5 t_s
+    (1, (4.6, 4.6), (4.6, 4.6)),
+    (2, (0.6, 0.85), (0.85, 0.85)),       # 4 kHz: t_s = 0.25 ms
+    (3, (2.35, 6.35), (2.35, 10.35)),
+    (4, (2.35, 2.85), (2.35, 6.35)),
+    (5, (2.35, 2.85), (0.6, 4.6)),
+])
+def test_the_thesis_formulas_are_evaluated_with_the_modes_own_timing(mode, sample, switch):
+    f = bench.thesis_delays_s(bench.mode_config(mode, None))
+    assert np.allclose(f["sample_delay_s"], np.array(sample) * MS)
+    assert np.allclose(f["switching_delay_s"], np.array(switch) * MS)
+
+
+def test_a_verdict_says_which_bound_a_measurement_crosses():
+    f = [1 * MS, 2 * MS]
+    assert bench.verdict({"min": 1.2 * MS, "p50": 1.5 * MS, "max": 1.9 * MS}, f) == "within"
+    assert bench.verdict({"min": 0.5 * MS, "p50": 1.5 * MS, "max": 1.9 * MS}, f) == \
+        "min 0.50 ms below"
+    assert "max 1.00 ms above" in bench.verdict({"min": 1.5 * MS, "p50": 2 * MS, "max": 3 * MS}, f)
+
+
+def test_contacts_share_their_jitter_across_modes_and_cover_a_publication_period():
+    m3, m4 = bench.mode_config(3, None), bench.mode_config(4, None)
+    zetas, phases3, phases4 = [], [], []
+    for i in range(40):
+        a, b = bench.contact_overrides(m3, i, 7), bench.contact_overrides(m4, i, 7)
+        assert a[0] == b[0] and a[1] == b[1]  # same wall and seed for contact i in each mode
+        zetas.append(float(a[0].split("=")[1]))
+        phases3.append(float(a[2].split("=")[1]))
+        phases4.append(float(b[2].split("=")[1]))
+    assert abs(max(zetas) - bench.ZETA_M) <= bench.ZETA_JITTER_M
+    assert len(set(zetas)) == 40
+    # mode 3 publishes a block every 4 ms, mode 4 every sample (0.5 ms)
+    assert 0 <= min(phases3) and max(phases3) < 4 * MS and max(phases3) > 2 * MS
+    assert max(phases4) < 0.5 * MS
+    assert bench.contact_overrides(m3, 0, 7) != bench.contact_overrides(m3, 0, 8)
+
+
+def test_a_block_average_pays_for_holding_its_block_and_a_sliding_one_does_not():
+    k = np.arange(100, 200)
+    T = 4_000_000
+    mode4 = bench.mode_config(4, None, ["force_dsp.phase_s=0.0"])
+    # sliding average of 8 at 2 kHz, newest sample as fresh as the chain allows
+    chain = 150_000
+    newest = np.floor((k * T - chain) / 500_000) * 500_000
+    tick4 = {"k": k, "sample_ns": newest.astype(np.int64), "window": np.full(k.size, 8)}
+    assert np.allclose(bench.measured_filter_delay_s(mode4, tick4), 3.5 * 0.5 * MS)
+    # block of 8 ending 3 ms before the tick: the servo also waits for the next block
+    mode3 = bench.mode_config(3, None, ["force_dsp.phase_s=0.0"])
+    tick3 = {"k": k, "sample_ns": (k * T - 3_000_000).astype(np.int64),
+             "window": np.ones(k.size, int)}
+    d3 = bench.measured_filter_delay_s(mode3, tick3)
+    assert np.allclose(d3, 3.5 * 0.5 * MS + 2.5 * MS)
+
+
+def test_bench_modes_runs_every_mode_and_writes_its_table_csv_json_and_pictures(tmp_path):
+    r = run_rig("bench", "modes", "--contacts", "1", "--clock", "inline", "--out",
+                str(tmp_path), "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert [row["mode"] for row in rows] == [1, 2, 3, 4, 5]
+    for row in rows:
+        for key in ("force_rate_hz", "contacts", "filter_delay_s", "peak_normal_force_N",
+                    "force_rise_time_s", "force_overshoot_pct", "noise_30_40Hz_N"):
+            assert key in row
+        for key in ("sample_delay_s", "switching_delay_s"):
+            assert set(row[key]) == {"min", "p50", "max"}
+            assert row[key]["min"] <= row[key]["p50"] <= row[key]["max"]
+        for key in ("formula_sample_delay_s", "formula_switching_delay_s"):
+            lo, hi = row[key]
+            assert 0 <= lo <= hi
+    for name in ("modes.json", "modes.csv", "modes.md", "transients.png", "spectra.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert (tmp_path / "transients.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "| mode |" in (tmp_path / "modes.md").read_text()
+
+
+def test_bench_modes_at_several_force_rates_runs_modes_2_4_5_at_each():
+    rows = bench.mode_rows(bench.bench_modes(_inline, 1, 3, [1000.0, 3000.0],
+                                             ["run.duration_s=3.8"]))
+    got = [(r["mode"], r["force_rate_hz"]) for r in rows]
+    assert got == [(1, 250.0), (2, 1000.0), (2, 3000.0), (3, 2000.0), (4, 1000.0),
+                   (4, 3000.0), (5, 1000.0), (5, 3000.0)]
+
+
+def _inline(cfg: dict) -> tuple[dict, dict]:
+    from host.inline import run_inline
+
+    return run_inline(cfg, None)
+
+
+def test_bench_transition_runs_both_controls_over_every_zeta_and_speed(tmp_path):
+    r = run_rig("bench", "transition", "--clock", "inline", "--set", "run.duration_s=4.0",
+                "--out", str(tmp_path), timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads((tmp_path / "transition.json").read_text())
+    assert len(rows) == 16
+    assert {(x["speed"], x["zeta_m"], x["control"]) for x in rows} == {
+        (s, z, c) for s in ("low", "high") for z in bench.TRANSITION_ZETAS_M
+        for c in ("transition", "direct")}
+    assert "| speed | zeta mm |" in r.stdout and (tmp_path / "transition.png").exists()
+
+
+def test_a_bad_force_rate_list_is_refused_with_one_line():
+    r = run_rig("bench", "modes", "--force-rates", "250,abc", timeout=60)
+    assert r.returncode == 2 and "--force-rates" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
