@@ -14,19 +14,26 @@ import numpy as np  # noqa: E402
 
 from host.bench import ModeResult  # noqa: E402
 
+# Modes that behave alike (4 and 5 often do) stay visible on top of each other.
+_STYLES = ("-", "--", "-.", ":", (0, (6, 2, 1, 2)))
+
 
 def _label(r: ModeResult) -> str:
     return f"mode {r.mode} ({r.rate_hz:.0f} Hz)"
+
+
+def _style(i: int) -> object:
+    return _STYLES[i % len(_STYLES)]
 
 
 def transients_figure(results: Sequence[ModeResult], f_nd: float) -> plt.Figure:
     """Median true normal force of each mode's contacts against time since the touch,
     with the spread (min-max over contacts) shaded."""
     fig, ax = plt.subplots(figsize=(9, 5), layout="constrained")
-    for r in results:
+    for i, r in enumerate(results):
         t = r.contacts[0].transient_t * 1e3
         f = np.array([c.transient_f for c in r.contacts])
-        line, = ax.plot(t, np.nanmedian(f, axis=0), lw=1.6, label=_label(r))
+        line, = ax.plot(t, np.nanmedian(f, axis=0), lw=1.6, ls=_style(i), label=_label(r))
         ax.fill_between(t, np.nanmin(f, axis=0), np.nanmax(f, axis=0), color=line.get_color(),
                         alpha=0.12, lw=0)
     ax.axhline(f_nd, color="k", ls="--", lw=1, label=f"set point {f_nd:.0f} N")
@@ -44,7 +51,7 @@ def spectra_figure(results: Sequence[ModeResult], rate_hz: float) -> plt.Figure:
     """Amplitude spectrum of the normal force the servo read (once per tick) over steady
     contact, averaged over each mode's contacts."""
     fig, ax = plt.subplots(figsize=(9, 5), layout="constrained")
-    for r in results:
+    for i, r in enumerate(results):
         n = min(c.steady_f.size for c in r.contacts)
         if n < 16:
             continue
@@ -53,7 +60,7 @@ def spectra_figure(results: Sequence[ModeResult], rate_hz: float) -> plt.Figure:
             x = c.steady_f[:n] - np.mean(c.steady_f[:n])
             amps.append(2.0 * np.abs(np.fft.rfft(x * np.hanning(n))) / np.sum(np.hanning(n)))
         f = np.fft.rfftfreq(n, 1.0 / rate_hz)
-        ax.semilogy(f[1:], np.mean(amps, axis=0)[1:], lw=1.2, label=_label(r))
+        ax.semilogy(f[1:], np.mean(amps, axis=0)[1:], lw=1.2, ls=_style(i), label=_label(r))
     ax.axvspan(30.0, 40.0, color="orange", alpha=0.2, label="30-40 Hz band")
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("amplitude of f_n as the servo read it [N]")
