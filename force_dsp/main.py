@@ -68,9 +68,15 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
     host_bell = spec.bells["host"]
     T = round(spec.cfg["servo"]["period_s"] * 1e9)
     beat_at = 0
+    dropped = 0
+    too_old = int(_WALL_HISTORY_S * 1e9) // 2
     for i, t_s in enumerate(schedule):
         t_s = int(t_s)
         pacer.sleep_until(t_s)
+        if pacer.now() - t_s > too_old:  # an overrun the DSP cannot catch up: skip it
+            dropped += 1
+            pacer.misses += 1
+            continue
         stage.receive(lines.read())
         give_up = time.monotonic() + WAIT_S
         while not stage.covers(t_s):
@@ -78,8 +84,6 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
                 raise TimeoutError(f"force_dsp: the analog lines never reached {t_s} ns")
             time.sleep(_PLANT_POLL_S)
             stage.receive(lines.read())
-        if lines.lost:
-            raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows")
         recs = stage.sample(np.array([t_s], np.int64), clock=pacer.now)
         if recs.size:
             force.records.write(recs)  # sync: the ring's head moves after the slot is whole
@@ -90,4 +94,5 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
             peer.publish(t_s // T)
             peer.beat()
             beat_at = t_s + T
-    return pacer.report()
+    # lines overwritten before the DSP read them: it was far behind, and said so above
+    return {**pacer.report(), "dropped_samples": dropped, "lost_records": lines.lost}

@@ -28,7 +28,7 @@ from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
 from shared.dpram import Doorbell, wait_until
-from shared.process import RunSpec, peak_rss_mib, pss_mib
+from shared.process import WAIT_S, RunSpec, peak_rss_mib, pss_mib
 
 _CTX = mp.get_context("fork")
 
@@ -136,6 +136,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
     if timing:
         facts["lateness_s"] = {p: t["lateness_s"] for p, t in timing.items()}
         facts["deadline_misses"] = {p: t["deadline_misses"] for p, t in timing.items()}
+        facts["lost_records"] = sum(t.get("lost_records", 0) for t in timing.values())
+        facts["dropped_samples"] = sum(t.get("dropped_samples", 0) for t in timing.values())
     return messages, facts
 
 
@@ -187,5 +189,8 @@ class _Watchdog:
         if waiting:
             p = min(waiting, key=lambda w: self.seen[w][1])
             quiet = now - self.seen[p][1]
-            if quiet > self.limit_s:
+            # building a processor's stage on a loaded machine may take longer than a
+            # period's silence is allowed to: before its first beat it gets WAIT_S
+            limit = self.limit_s if self.seen[p][0] > 0 else max(self.limit_s, WAIT_S)
+            if quiet > limit:
                 raise RigFaultError(f"{p} stopped answering (no heartbeat for {quiet:.1f} s)")

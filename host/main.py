@@ -62,9 +62,7 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, start: int) -> dict:
     beat_at = 0
     while True:
         now = pacer.now()
-        recs = records.read()
-        if records.lost:
-            raise RuntimeError(f"host: lost {records.lost} force records")
+        recs = records.read()  # a lost record here is counted, not fatal: real time
         if recs.size:
             t_poll = -(-int(recs["publish_ns"][-1]) // poll) * poll  # the poll that finds them
             pacer.sleep_until(t_poll, record=False)
@@ -80,4 +78,4 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, start: int) -> dict:
             peer.publish(now // T)
             peer.beat()
             beat_at = now + T
-    return pacer.report()
+    return {**pacer.report(), "lost_records": records.lost}

@@ -206,7 +206,8 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "noise_30_40Hz_N": noise,
         "deadline_misses": facts.get("deadline_misses", {}),
         "lateness_s": facts.get("lateness_s"),
-        "lost_records": 0,
+        "lost_records": facts.get("lost_records", 0),
+        "dropped_samples": facts.get("dropped_samples", 0),
         "faults": [{"code": f} for f in faults],
         "impacts_detected": sum(1 for _, e in messages.get("/servo/events", [])
                                 if e["kind"] == "law" and e["detail"] == "transition"),

@@ -124,14 +124,21 @@ class Register:
 
 
 class Ring:
-    """Single-writer ring of `slots` records of `dtype`."""
+    """Single-writer ring of `slots` records of `dtype`.
+
+    A slot is the sequence number it holds (int64) followed by the record's bytes. Both
+    ends copy plain bytes over at most two contiguous runs of slots (the wrap), which
+    keeps a one-record hand-off to a few microseconds."""
 
     def __init__(self, buf: memoryview, offset: int, dtype: np.dtype, slots: int) -> None:
         self.dtype = np.dtype(dtype)
         self.slots = slots
         self._head = np.ndarray((1,), _U64, buf, offset)  # records ever written
-        stamped = np.dtype([("seq", np.int64), ("rec", self.dtype)])
-        self._slot = np.ndarray((slots,), stamped, buf, offset + _ALIGN)
+        width = 8 + self.dtype.itemsize
+        base = offset + _ALIGN
+        self._seq = np.ndarray((slots,), np.int64, buf, base, strides=(width,))
+        self._raw = np.ndarray((slots, self.dtype.itemsize), np.uint8, buf, base + 8,
+                               strides=(width, 1))
 
     @staticmethod
     def size(dtype: np.dtype, slots: int) -> int:
@@ -141,18 +148,27 @@ class Ring:
     def written(self) -> int:
         return int(self._head[0])
 
+    def spans(self, first: int, n: int) -> list[tuple[int, int, int]]:
+        """Sequence numbers first .. first + n - 1 as (slot_from, slot_to, offset) runs."""
+        i = first % self.slots
+        a = min(n, self.slots - i)
+        return [(i, i + a, 0)] if a == n else [(i, i + a, 0), (0, n - a, a)]
+
     def write(self, records: np.ndarray) -> None:
         """Append records (any number; a batch larger than the ring keeps its tail)."""
         recs = np.atleast_1d(records)
-        head = int(self._head[0])
+        if recs.dtype != self.dtype:
+            recs = recs.astype(self.dtype)
         n = recs.size
+        raw = np.ascontiguousarray(recs).view(np.uint8).reshape(n, self.dtype.itemsize)
+        head = int(self._head[0])
         keep = min(n, self.slots)  # a batch larger than the ring: only its tail survives,
         first = head + n - keep    # but every record still takes its sequence number
-        seqs = np.arange(first, first + keep)
-        idx = seqs % self.slots
-        self._slot["seq"][idx] = -1  # sync: these slots are being rewritten
-        self._slot["rec"][idx] = recs[n - keep:]
-        self._slot["seq"][idx] = seqs  # sync: now they hold these records
+        for s0, s1, r0 in self.spans(first, keep):
+            src = n - keep + r0
+            self._seq[s0:s1] = -1  # sync: these slots are being rewritten
+            self._raw[s0:s1] = raw[src:src + s1 - s0]
+            self._seq[s0:s1] = np.arange(first + r0, first + r0 + s1 - s0)  # sync: whole
         self._head[0] = head + n  # sync: publish after the slots are whole
 
 
@@ -181,14 +197,20 @@ class RingReader:
             n = min(n, max_records)
         if n <= 0:
             return np.empty(0, ring.dtype)
-        want = np.arange(self.next, self.next + n)
-        idx = want % ring.slots
-        recs = ring._slot["rec"][idx]  # noqa: SLF001  copy the records first, then
-        stamps = ring._slot["seq"][idx]  # noqa: SLF001  sync: check no slot was rewritten
-        ok = stamps == want
-        self.lost += int(n - np.count_nonzero(ok))
+        out = np.empty(n, ring.dtype)
+        raw = out.view(np.uint8).reshape(n, ring.dtype.itemsize)
+        stamps = np.empty(n, np.int64)
+        for s0, s1, r0 in ring.spans(self.next, n):
+            raw[r0:r0 + s1 - s0] = ring._raw[s0:s1]  # noqa: SLF001  copy the records first,
+            stamps[r0:r0 + s1 - s0] = ring._seq[s0:s1]  # noqa: SLF001  sync: then the stamps
+        # a stamp that is not the sequence wanted: the slot was rewritten while (or
+        # before) it was copied, by a writer that lapped this reader
+        ok = stamps == np.arange(self.next, self.next + n)
         self.next += n
-        return recs[ok]
+        if ok.all():
+            return out
+        self.lost += int(n - np.count_nonzero(ok))
+        return out[ok]
 
 
 class Mailbox:

@@ -38,7 +38,8 @@ def _serialised(messages: dict) -> dict:
 
 
 def _rig_segments() -> list[str]:
-    return glob.glob("/dev/shm/rig*")
+    # this process's rigs only (the launcher names its boards rig<pid>_...)
+    return glob.glob(f"/dev/shm/rig{os.getpid()}_*")
 
 
 @pytest.mark.parametrize("mode", [1, 5])
