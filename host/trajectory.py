@@ -6,7 +6,9 @@ Every segment is a quintic in time with position, velocity and acceleration matc
 both ends, so the whole path is C^2. Contact tasks are planned in surface coordinates
 (arc s along the believed surface, stand-off u from it along the outward normal), so the
 tip arrives at A tangent to the surface with speed v_c and zero normal velocity, and a
-surface closer by zeta is met before A with a normal velocity that grows with zeta.
+surface closer by zeta is met before A with a normal velocity that grows with zeta. A-B
+runs toward +s (wall: +y; cylinder: counter-clockwise) or, with the surface's `reverse`
+key, toward -s.
 
 Before a run the generator refuses a path that leaves the workspace, passes near the
 outstretched or folded singularity, exceeds a joint speed, or needs more than a motor's
@@ -195,6 +197,12 @@ def _contact_task(cfg: dict) -> Trajectory:
     v_c = g["speed_low_mps"] if speed == "low" else g["speed_high_mps"]
     scale = 1.0 if speed == "low" else g["high_speed_time_scale"]
     T_cd, T_da, T_ab, T_be, T_ec = (b.whole(x * scale) for x in g["segment_times_s"])
+    if g["reverse"]:
+        # A -> B toward -s (wall: -y; cylinder: clockwise, i.e. +y past the point facing
+        # the base). Which way the tip travels decides the sign of the tangential force's
+        # inertial coupling into the normal, hence the hybrid law's stability
+        # (docs/control.md, "Travel direction").
+        v_c = -v_c
     length = v_c * T_ab
     s_a = g["contact_centre_m"] - length / 2 + (math.pi * sc.R if cyl else 0.0)
     s_b = s_a + length

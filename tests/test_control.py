@@ -109,3 +109,57 @@ def test_xi_adaptation_improves_tangential_tracking():
     on, _, _ = run("finishing-mode-2")
     off, _, _ = run("finishing-mode-2", None, "servo.adapt_xi=false")
     assert on["tangential_error_rms_m"] < 0.5 * off["tangential_error_rms_m"]
+
+
+@pytest.mark.parametrize("xi0,gamma_f", [(0.3, 0.1), (0.3, 0.3), (1.2, 0.1), (1.2, 0.3)])
+def test_xi_hat_converges_on_the_cylinder(xi0, gamma_f):
+    # steel, xi = 0.2, 30 N; the bias left is the joints' friction (next test)
+    s, _, _ = run("cylinder-following", None, f"servo.xi0={xi0}", f"servo.gamma_f={gamma_f}")
+    assert s["xi_true"] == 0.2
+    assert abs(s["xi_hat_final"] - 0.2) <= 0.1 * 0.2
+    assert s["rebounds"] <= 1
+
+
+def test_xi_hat_bias_on_the_cylinder_is_the_joint_friction():
+    # the adaptation also absorbs the joints' friction, which resists travel like the
+    # surface's: without it the bias goes (measured 0.2156 with it, 0.1980 without)
+    rough, _, _ = run("cylinder-following")
+    smooth, _, _ = run("cylinder-following", None, *FRICTIONLESS)
+    assert rough["xi_hat_final"] - 0.2 > 0.01
+    assert abs(smooth["xi_hat_final"] - 0.2) <= 0.02 * 0.2
+
+
+@pytest.mark.parametrize("force", [20.0, 40.0])
+def test_cylinder_following_regulates_the_normal_force(force):
+    s, _, _ = run("cylinder-following", None, f"task.force_N={force}")
+    assert s["force_error_rms_N"] < 0.05 * force
+    assert s["rebounds"] <= 1  # one lift-off while grazing the surface before A
+
+
+def test_xi_adaptation_improves_tangential_tracking_on_the_cylinder():
+    on, _, _ = run("cylinder-following")
+    off, _, _ = run("cylinder-following", None, "servo.adapt_xi=false")
+    assert on["tangential_error_rms_m"] < 0.5 * off["tangential_error_rms_m"]
+
+
+@pytest.mark.parametrize("xi0,gamma_f", [(0.3, 0.1), (0.3, 0.3), (1.2, 0.1), (1.2, 0.3)])
+def test_xi_hat_converges_in_finishing_mode_1(xi0, gamma_f):
+    s, _, _ = run("finishing-mode-1", None, f"servo.xi0={xi0}", f"servo.gamma_f={gamma_f}")
+    assert s["xi_true"] == 0.8
+    assert abs(s["xi_hat_final"] - 0.8) <= 0.1 * 0.8
+    assert s["rebounds"] == 0
+
+
+def test_xi_adaptation_improves_tangential_tracking_in_finishing_mode_1():
+    on, _, _ = run("finishing-mode-1")
+    off, _, _ = run("finishing-mode-1", None, "servo.adapt_xi=false")
+    assert on["tangential_error_rms_m"] < 0.9 * off["tangential_error_rms_m"]
+
+
+def test_the_tangential_force_coupling_decides_whether_the_force_loop_flutters():
+    # docs/control.md, "Travel direction": stable where the tangential force's inertial
+    # coupling into the normal, F_t^T H n, is positive; the same law, signs and gains
+    # flutter where it is negative (mode 1 fed along +y, the cylinder counter-clockwise).
+    mode1_plus_y, _, _ = run("finishing-mode-1", None, "task.wall.reverse=false")
+    ccw, _, _ = run("cylinder-following", None, "task.cylinder.reverse=false")
+    assert mode1_plus_y["rebounds"] > 10 and ccw["rebounds"] > 10
