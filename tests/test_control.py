@@ -11,7 +11,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shared.arm import mass_matrix
+from host.trajectory import generate
+from shared.arm import mass_matrix, regressor
+from shared.config import CONFIG_DIR, load_config
 from tests.rigrun import run
 
 BETA = np.array([3.162, 0.12, 0.18])
@@ -163,3 +165,44 @@ def test_the_tangential_force_coupling_decides_whether_the_force_loop_flutters()
     mode1_plus_y, _, _ = run("finishing-mode-1", None, "task.wall.reverse=false")
     ccw, _, _ = run("cylinder-following", None, "task.cylinder.reverse=false")
     assert mode1_plus_y["rebounds"] > 10 and ccw["rebounds"] > 10
+
+
+def _excitation(experiment: str) -> np.ndarray:
+    """Eigenvalues of G^1/2 (integral over one cycle of Y^T F_v^-1 Y dt) G^1/2 on the
+    planned path: with e_v quasi-static (F_v e_v = Y beta_tilde), how fast the adaptation
+    removes a parameter error along each direction per cycle."""
+    cfg = load_config([CONFIG_DIR / "experiments" / f"{experiment}.toml"], ["task.cycles=1"])
+    tr = generate(cfg)
+    fv_inv = np.diag(1.0 / np.array(cfg["servo"]["fv"]))
+    W = np.zeros((3, 3))
+    for k in range(len(tr)):
+        Y = regressor(tr.q[k], tr.qd[k], tr.qd[k], tr.qdd[k])
+        W += Y.T @ fv_inv @ Y * tr.period
+    g = np.sqrt(np.diag(cfg["servo"]["adaptation_gain"]))
+    return np.linalg.eigvalsh(g @ W @ g)
+
+
+def test_motion_2_is_the_more_exciting_path():
+    # SPEC.md: the circle is persistently exciting; per cycle its weakest direction is
+    # excited more than motion 1's (measured 0.53 against 0.30)
+    assert _excitation("free-motion-2")[0] > 1.5 * _excitation("free-motion-1")[0]
+
+
+def _relative_errors(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
+    out = []
+    for motion in (1, 2):
+        _, tel, _ = run(f"free-motion-{motion}", None, *overrides)
+        beta = np.array([tel["/servo/tick"][f"beta{i}"][-1] for i in (1, 2, 3)])
+        out.append(np.abs(beta - BETA) / BETA)
+    return out[0], out[1]
+
+
+def test_parameter_estimates_converge_better_on_motion_2():
+    # after 8 cycles, relative errors of (p1, p2, p3): motion 1 (3.3, 22.4, 10.7) %,
+    # motion 2 (5.5, 14.3, 11.4) %; without joint friction (2.1, 17.5, 23.6) % against
+    # (2.5, 11.3, 5.7) %. p1 is not better on the circle (docs/control.md).
+    m1, m2 = _relative_errors()
+    assert np.sqrt(np.mean(m2**2)) < 0.8 * np.sqrt(np.mean(m1**2))
+    assert m2[1] < m1[1]
+    f1, f2 = _relative_errors(*FRICTIONLESS)
+    assert f2[1] < 0.8 * f1[1] and f2[2] < 0.5 * f1[2]
