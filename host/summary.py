@@ -19,11 +19,9 @@ import math
 
 import numpy as np
 
-from servo_dsp.supervisor import CONSTRAINED, TRANSITION
 from shared.arm import forward_kinematics
+from shared.records import CONSTRAINED, CONTACT, LEAVE, TRANSITION
 from shared.surface import SurfaceCoords
-
-LEAVE = 3
 
 
 def concat(messages: dict, topic: str) -> dict[str, np.ndarray]:
@@ -134,7 +132,7 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
     fn_true = truth["f_n"].astype(float) if truth else np.zeros(0)
     peak = float(np.max(fn_true)) if fn_true.size else 0.0
     rise = overshoot = None
-    contact_rows = np.flatnonzero(phase == 2)
+    contact_rows = np.flatnonzero(phase == CONTACT)
     if first_contact is not None and f_nd > 0 and contact_rows.size:
         seg_end = tick["t_ns"][contact_rows[np.argmax(np.diff(np.r_[contact_rows, -9]) != 1)]]
         sel = (t_truth >= first_contact) & (t_truth <= seg_end * 1e-9 + T)

@@ -25,11 +25,8 @@ import numpy as np
 from shared.arm import (
     inverse_kinematics,
 )
+from shared.records import APPROACH, CONTACT, FREE, LEAVE, RETURN
 from shared.surface import SurfaceCoords
-
-# Phases of the complete task, one per row of the table.
-FREE, APPROACH, CONTACT, LEAVE, RETURN = 0, 1, 2, 3, 4
-PHASE_NAMES = ("free", "approach", "contact", "leave", "return")
 
 
 class TrajectoryError(ValueError):

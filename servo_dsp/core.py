@@ -13,8 +13,8 @@ import numpy as np
 from servo_dsp.geometry import ServoSurface
 from servo_dsp.laws import Gains, hybrid_law, motion_law, transition_law
 from servo_dsp.modification import Modifier
-from servo_dsp.supervisor import MOTION, STOPPED, TRANSITION, Supervisor
-from shared.records import to_ns
+from servo_dsp.supervisor import Supervisor
+from shared.records import MOTION, STOPPED, TRANSITION, to_ns
 
 FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
 FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value")

@@ -23,8 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from servo_dsp.geometry import ServoSurface, smoothstep5, surface_to_joint
-
-APPROACH, CONTACT, LEAVE, RETURN = 1, 2, 3, 4
+from shared.records import APPROACH, CONTACT, LEAVE, RETURN
 
 
 @dataclass(frozen=True)

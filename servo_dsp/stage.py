@@ -9,8 +9,7 @@ from collections.abc import Callable
 import numpy as np
 
 from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
-from servo_dsp.supervisor import LAW_NAMES
-from shared.records import FORCE_FIELD, TORQUE, to_ns
+from shared.records import FORCE_FIELD, LAW_NAMES, TORQUE, to_ns
 from shared.telemetry import SERVO_EVENTS, SERVO_TICK, TickBatch
 
 Sink = Callable[[str, int, dict], None]

@@ -16,9 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-MOTION, TRANSITION, CONSTRAINED, STOPPED = 0, 1, 2, 3
-LAW_NAMES = ("motion", "transition", "constrained", "stopped")
-FREE, APPROACH, CONTACT, LEAVE, RETURN = 0, 1, 2, 3, 4
+from shared.records import APPROACH, CONSTRAINED, CONTACT, LEAVE, MOTION, RETURN, TRANSITION
 
 
 @dataclass

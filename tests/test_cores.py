@@ -8,10 +8,19 @@ import pytest
 from force_dsp.core import ForceDspCore, sample_times_ns
 from host.filters import ForceFilter
 from host.forwarding import ForwarderCore
-from host.trajectory import CONTACT, LEAVE, TrajectoryError, generate
-from servo_dsp.supervisor import CONSTRAINED, MOTION, TRANSITION, Supervisor
+from host.trajectory import TrajectoryError, generate
+from servo_dsp.supervisor import Supervisor
 from shared.config import load_config
-from shared.records import FLAG_OVER_LIMIT, FLAG_SATURATED, FORCE_RECORD
+from shared.records import (
+    CONSTRAINED,
+    CONTACT,
+    FLAG_OVER_LIMIT,
+    FLAG_SATURATED,
+    FORCE_RECORD,
+    LEAVE,
+    MOTION,
+    TRANSITION,
+)
 
 
 def _x(values):
