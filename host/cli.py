@@ -100,7 +100,37 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output folder (default runs/latest)")
     run.add_argument("--json", action="store_true", help="print summary.json on stdout")
     _add_config_flags(run)
+    _add_latency_parser(sub)
     return parser
+
+
+def _add_latency_parser(sub: argparse._SubParsersAction) -> None:
+    lat = sub.add_parser(
+        "latency", help="DPRAM register and ring latency and throughput beside "
+        "multiprocessing.Pipe and Queue; loop timing of a short wall-clock rig",
+        description="In one run: one-way latency (p50, p99, p99.9, max) of a DPRAM register "
+        "and ring, multiprocessing.Pipe (pickled records, and raw bytes) and "
+        "multiprocessing.Queue between two processes, for 64-byte and 1 KiB records; ring "
+        "throughput in records per second; and per process lateness (p50/p99/max) and "
+        "missed deadlines of a short wall-clock rig (mode 2). Method: a ping-pong on "
+        "CLOCK_MONOTONIC (time.monotonic_ns): this process stamps a record and sends it, a "
+        "forked echo process sends it back over a second channel of the same kind, one "
+        "record in flight; one-way latency = round trip / 2, both clock reads in one "
+        "process. Register and ring readers spin; Pipe and Queue readers block in the "
+        "kernel. The figures depend on this machine and its load. See docs/rig.md, "
+        "\"Latency benchmark\".")
+    lat.add_argument("--round-trips", type=_positive_int("--round-trips"), default=2000,
+                     metavar="N", help="timed round trips per transport and record size "
+                     "(default 2000, after 200 untimed)")
+    lat.add_argument("--throughput-records", type=_positive_int("--throughput-records"),
+                     default=20_000, metavar="N",
+                     help="records written through the ring per size (default 20000)")
+    lat.add_argument("--rig-seconds", type=_bounded_float("--rig-seconds", 0.0, 120.0,
+                                                          lo_open=False),
+                     default=3.0, metavar="S", help="real-time length of the wall-clock "
+                     "rig run (its task cycle squeezed into S seconds; default 3, 0 skips it)")
+    lat.add_argument("--json", action="store_true", help="print one JSON object instead "
+                     "of Markdown tables")
 
 
 def experiments() -> list[str]:
@@ -254,7 +284,38 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run}
+def _cmd_latency(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from host.latency import BenchmarkError, RigLengthError, format_markdown, run_latency, steps
+
+    with tqdm(total=steps(args.rig_seconds), desc="latency", unit="step", file=sys.stderr,
+              disable=None, leave=False) as bar:
+        started: list[str] = []
+
+        def step(name: str) -> None:
+            if started:
+                bar.update(1)
+            started.append(name)
+            bar.set_description(name)
+
+        try:
+            res = run_latency(args.round_trips, args.throughput_records, args.rig_seconds,
+                              step=step)
+        except RigLengthError as e:
+            raise UsageError(f"rig latency: --rig-seconds {args.rig_seconds:g}: {e}") from None
+        except BenchmarkError as e:
+            print(f"error: rig latency: {e}", file=sys.stderr)
+            return 1
+    print(json.dumps(res, indent=2) if args.json else format_markdown(res))
+    if res["wall_rig"] is not None and res["wall_rig"]["fault"]:
+        print(f"error: rig latency: the wall-clock rig faulted: {res['wall_rig']['fault']}",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run, "latency": _cmd_latency}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
