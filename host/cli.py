@@ -115,10 +115,12 @@ def _add_latency_parser(sub: argparse._SubParsersAction) -> None:
         "missed deadlines of a short wall-clock rig (mode 2). Method: a ping-pong on "
         "CLOCK_MONOTONIC (time.monotonic_ns): this process stamps a record and sends it, a "
         "forked echo process sends it back over a second channel of the same kind, one "
-        "record in flight; one-way latency = round trip / 2, both clock reads in one "
-        "process. Register and ring readers spin; Pipe and Queue readers block in the "
-        "kernel. The figures depend on this machine and its load. See docs/rig.md, "
-        "\"Latency benchmark\".")
+        "record in flight, the two ends pinned to two CPUs; one-way latency = round trip / 2, "
+        "both clock reads in one process. Register and ring readers spin (yielding the core "
+        "after 50 us without a record); Pipe and Queue readers block in the kernel. Ring "
+        "throughput: one process writes records one at a time, flat out, another reads them "
+        "all; records delivered per second and records lost. The figures depend on this "
+        "machine and its load. See docs/rig.md, \"Latency benchmark\".")
     lat.add_argument("--round-trips", type=_positive_int("--round-trips"), default=2000,
                      metavar="N", help="timed round trips per transport and record size "
                      "(default 2000, after 200 untimed)")

@@ -6,7 +6,9 @@ channels of the same kind, one each way: this process stamps a record with
 time.monotonic_ns(), sends it, the echo process waits for it and sends it straight back,
 and this process reads the clock again when the echo arrives. One-way latency is half that
 round trip. One record is in flight at a time, so nothing queues, and both clock reads are
-in the same process, so the figure does not rest on two processes reading one clock.
+in the same process, so the figure does not rest on two processes reading one clock. The
+two ends are pinned to two different CPUs (the same two for every transport), as the
+rig's processes hand over from core to core.
 
 How each side waits (the same policy for both DPRAM transports):
 - register, ring: pure spin on the primitive's own read (Register.read, RingReader.read),
@@ -159,6 +161,19 @@ class _QueueEnd:
             raise TimeoutError from None
 
 
+def two_cores() -> tuple[int, int] | None:
+    """The two CPUs the two ends of a benchmark are pinned to (the same for every
+    transport), or None on a one-CPU machine. Pinned apart, the two ends never share a
+    core: two co-located spinners would measure the scheduler's time slice."""
+    cpus = sorted(os.sched_getaffinity(0))
+    return (cpus[0], cpus[1]) if len(cpus) >= 2 else None
+
+
+def _pin(cpu: int | None) -> None:
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+
+
 def _segment_name() -> str:
     return f"riglat{os.getpid()}_{secrets.token_hex(4)}"
 
@@ -172,8 +187,9 @@ def _two_rings(buf: memoryview, dt: np.dtype) -> tuple[Ring, Ring]:
 
 
 def _echo_main(transport: str, channels: tuple, dt: np.dtype, total: int,
-               ready: Event) -> None:
+               cpu: int | None, ready: Event) -> None:
     """The echo process: send back every record it receives, `total` of them."""
+    _pin(cpu)
     gc.disable()  # measure the transport, not the collector
     seg = None
     if transport in ("register", "ring"):
@@ -199,7 +215,7 @@ def _echo_main(transport: str, channels: tuple, dt: np.dtype, total: int,
 
 
 def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) -> np.ndarray:
-    """One-way latencies in ns (round trip / 2) of `round_trips` records of `size` bytes
+    """One-way latencies in ns (round trip / 2, float) of `round_trips` records of `size` bytes
     through `transport`, after `warmup` round trips that are not counted."""
     if transport not in TRANSPORTS:
         raise ValueError(f"unknown transport {transport!r}; valid: {', '.join(TRANSPORTS)}")
@@ -208,6 +224,8 @@ def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) ->
     seg: Segment | None = None
     echo: mp.Process | None = None
     was_enabled = gc.isenabled()
+    affinity = os.sched_getaffinity(0)
+    a_cpu, b_cpu = two_cores() or (None, None)
     try:
         if transport in ("register", "ring"):
             room = (2 * Register.size(dt) if transport == "register"
@@ -228,14 +246,15 @@ def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) ->
             end = _QueueEnd(ping_q, pong_q)
             channels = (ping_q, pong_q)
         ready = _CTX.Event()
-        echo = _CTX.Process(target=_echo_main, args=(transport, channels, dt, total, ready),
-                            name=f"echo-{transport}", daemon=True)
+        echo = _CTX.Process(target=_echo_main, name=f"echo-{transport}", daemon=True,
+                            args=(transport, channels, dt, total, b_cpu, ready))
         echo.start()
         if not ready.wait(WAIT_S):
             raise BenchmarkError(f"{transport} echo process did not start")
         out = np.empty(round_trips, np.int64)
         rec = np.zeros(1, dt)
         timeout_ns = int(WAIT_S * 1e9)
+        _pin(a_cpu)
         gc.disable()
         for i in range(1, total + 1):
             rec["seq"] = i
@@ -262,8 +281,9 @@ def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) ->
         if echo.exitcode != 0:
             raise BenchmarkError(f"{transport} echo process exited with status {echo.exitcode}")
         del end, back, b
-        return out // 2
+        return out / 2
     finally:
+        os.sched_setaffinity(0, affinity)
         if was_enabled:
             gc.enable()
         if echo is not None and echo.is_alive():
@@ -349,7 +369,8 @@ def ring_throughput(records: int, size: int = 64, slots: int = 4096,
                     reader_pause_s: float = 0.0) -> dict:
     """One writer process puts `records` records into a Ring of `slots` slots one at a
     time, flat out; one reader process takes them all (spinning, or sleeping
-    reader_pause_s between reads to be deliberately slow). Returns records/s and what the
+    reader_pause_s between reads to be deliberately slow). Returns records/s delivered
+    (from the writer's first write to the reader's receipt of the last) and what the
     reader saw: received, lost (the RingReader's count) and missing (sequence numbers it
     never received, counted from the payload: equal to lost if the ring tells the truth)."""
     if records < 1:
@@ -362,6 +383,8 @@ def ring_throughput(records: int, size: int = 64, slots: int = 4096,
         ready = _CTX.Event()
         w_rx, w_tx = _CTX.Pipe(duplex=False)
         r_rx, r_tx = _CTX.Pipe(duplex=False)
+        # not pinned: a streaming pair may share a core for a while (the reader then takes
+        # a batch), and on a busy machine a pinned reader cannot flee a busy core
         procs.append(_CTX.Process(target=_ring_reader_main, name="ring-reader", daemon=True,
                                   args=(seg.name, dt, slots, records, reader_pause_s, ready,
                                         r_tx)))
@@ -387,9 +410,10 @@ def ring_throughput(records: int, size: int = 64, slots: int = 4096,
         seg.unlink()
     w, r = res["writer"], res["reader"]
     seconds = (r["end_ns"] - w["start_ns"]) * 1e-9
+    delivered = r["received"]
     return {"record_B": size, "slots": slots, "records": records,
-            "records_per_s": records / seconds if seconds > 0 else math.inf,
-            "MB_per_s": records * size / seconds * 1e-6 if seconds > 0 else math.inf,
+            "records_per_s": delivered / seconds if seconds > 0 else math.inf,
+            "MB_per_s": delivered * size / seconds * 1e-6 if seconds > 0 else math.inf,
             "seconds": seconds, "received": r["received"], "lost": r["lost"],
             "missing": records - r["received"], "in_order": r["in_order"],
             "last_seq": r["last_seq"]}
@@ -433,8 +457,9 @@ def wall_rig_timing(seconds: float,
 # -- the whole benchmark ------------------------------------------------------------------
 
 METHOD = ("one-way latency = ping-pong round trip / 2 on CLOCK_MONOTONIC, one record in "
-          "flight; register and ring readers spin, pipe and queue readers block in the "
-          "kernel; pipe and queue pickle the numpy record, pipe_bytes sends its raw bytes")
+          "flight, the two ends pinned to two CPUs; register and ring readers spin, pipe and "
+          "queue readers block in the kernel; pipe and queue pickle the numpy record, "
+          "pipe_bytes sends its raw bytes")
 
 
 def steps(rig_seconds: float) -> int:
@@ -448,8 +473,10 @@ def run_latency(round_trips: int = 2000, throughput_records: int = 20_000,
                 rig_progress: Callable[[int, int], None] | None = None) -> dict:
     """Every figure of `rig latency` in one dict (docs/rig.md, "Latency benchmark").
     step(name) is called before each measurement; rig_seconds = 0 skips the rig."""
+    cores = two_cores()
     out: dict = {"method": METHOD, "date": time.strftime("%Y-%m-%d"),
-                 "round_trips": round_trips, "record_sizes_B": list(sizes)}
+                 "round_trips": round_trips, "record_sizes_B": list(sizes),
+                 "pinned_cpus": list(cores) if cores else None}
     for transport in TRANSPORTS:
         out[transport] = {}
         for size in sizes:

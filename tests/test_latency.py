@@ -9,6 +9,7 @@ from __future__ import annotations
 import glob
 import json
 import math
+import os
 
 import pytest
 
@@ -55,10 +56,12 @@ def test_a_slow_reader_of_a_small_ring_is_told_exactly_how_many_records_it_lost(
 
 def test_a_short_run_gives_ordered_finite_figures_for_every_transport_and_size():
     before = _segments()
+    affinity = os.sched_getaffinity(0)
     steps: list[str] = []
     res = run_latency(round_trips=200, throughput_records=2_000, rig_seconds=0,
                       step=steps.append)
     assert _segments() == before
+    assert os.sched_getaffinity(0) == affinity  # the pinning is undone
     assert len(steps) == latency.steps(0)
     for t in TRANSPORTS:
         assert set(res[t]) == {str(s) for s in RECORD_SIZES}
