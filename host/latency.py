@@ -7,22 +7,24 @@ time.monotonic_ns(), sends it, the echo process waits for it and sends it straig
 and this process reads the clock again when the echo arrives. One-way latency is half that
 round trip. One record is in flight at a time, so nothing queues, and both clock reads are
 in the same process, so the figure does not rest on two processes reading one clock. The
-two ends are pinned to two different CPUs (the same two for every transport), as the
-rig's processes hand over from core to core.
+two ends are pinned to two different CPUs (the same two for every transport): two
+spinners that the scheduler put on one core would measure its time slice.
 
 How each side waits (the same policy for both DPRAM transports):
-- register, ring: pure spin on the primitive's own read (Register.read, RingReader.read),
-  every wait bounded by a timeout. A latency benchmark measures the hand-over, not the
-  scheduler's wake-up; the rig itself polls like this when it knows its producer is busy
-  (docs/rig.md, "Waiting").
+- register, ring: spin on the primitive's own read (Register.read, RingReader.read);
+  after SPIN_NS without a record, yield the core between looks (sched_yield), so another
+  process on that core is not starved; every wait bounded by a timeout. A latency
+  benchmark measures the hand-over, not the scheduler's wake-up; the rig itself polls
+  like this when it knows its producer is busy (docs/rig.md, "Waiting").
 - pipe, pipe_bytes, queue: block in the kernel (Connection.poll with a timeout, then recv;
   Queue.get with a timeout), as a user of those classes does. pipe and queue send the
   numpy record itself (pickled); pipe_bytes sends its raw bytes (no pickling), to show
   how much of a pipe's cost is pickling and how much the kernel.
 
 Throughput: one process writes records into a Ring one at a time as fast as it can,
-another reads them all with a RingReader, spinning; records per second from the writer's
-first write to the reader's receipt of the last record, and the records the reader lost.
+another reads them all with a RingReader, spinning (both unpinned); records delivered per
+second from the writer's first write to the reader's receipt of the last record, and the
+records the reader lost.
 
 Every process started here is joined with a timeout and killed if it overstays; every
 segment is unlinked in a finally."""
