@@ -478,7 +478,8 @@ def run_latency(round_trips: int = 2000, throughput_records: int = 20_000,
     cores = two_cores()
     out: dict = {"method": METHOD, "date": time.strftime("%Y-%m-%d"),
                  "round_trips": round_trips, "record_sizes_B": list(sizes),
-                 "pinned_cpus": list(cores) if cores else None}
+                 "pinned_cpus": list(cores) if cores else None,
+                 "load_average_1min": os.getloadavg()[0], "cpus": os.cpu_count()}
     for transport in TRANSPORTS:
         out[transport] = {}
         for size in sizes:
@@ -511,6 +512,8 @@ def format_markdown(res: dict) -> str:
     """The benchmark as Markdown tables."""
     sizes = [str(s) for s in res["record_sizes_B"]]
     lines = [f"## One-way latency, us ({res['round_trips']} round trips each; {METHOD})", "",
+             f"{res['date']}, {res['cpus']} CPUs, load average {res['load_average_1min']:.1f} "
+             "at the start.", "",
              "| transport | record | p50 | p99 | p99.9 | max |",
              "|---|---:|---:|---:|---:|---:|"]
     for t in TRANSPORTS:

@@ -93,6 +93,8 @@ def test_json_has_the_documented_keys_and_a_wall_rig_per_process():
                 "--rig-seconds", "3", timeout=300)
     assert _segments() == before
     res = json.loads(r.stdout)
+    assert {"method", "date", "round_trips", "record_sizes_B", "pinned_cpus",
+            "load_average_1min", "cpus"} <= set(res)
     for t in ("register", "ring", "pipe", "queue"):
         for s in ("64", "1024"):
             _check_ordered(res[t][s])
