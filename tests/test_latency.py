@@ -21,7 +21,8 @@ FIGURES = ("p50_us", "p99_us", "p999_us", "max_us")
 
 
 def _segments() -> set[str]:
-    return set(glob.glob("/dev/shm/riglat*"))
+    # this process's only: other rigs and benchmarks may run beside the tests
+    return set(glob.glob(f"/dev/shm/riglat{os.getpid()}_*"))
 
 
 def _check_ordered(fig: dict) -> None:
