@@ -10,6 +10,7 @@ import glob
 import json
 import math
 import os
+import re
 
 import pytest
 
@@ -21,8 +22,14 @@ FIGURES = ("p50_us", "p99_us", "p999_us", "max_us")
 
 
 def _segments() -> set[str]:
-    # this process's only: other rigs and benchmarks may run beside the tests
-    return set(glob.glob(f"/dev/shm/riglat{os.getpid()}_*"))
+    """Latency segments whose creator is gone (a leak) or is this process; those of other
+    live processes (rigs and benchmarks may run beside the tests) are theirs."""
+    out = set()
+    for path in glob.glob("/dev/shm/riglat*"):
+        pid = int(re.match(r".*riglat(\d+)_", path).group(1))
+        if pid == os.getpid() or not os.path.exists(f"/proc/{pid}"):
+            out.add(path)
+    return out
 
 
 def _check_ordered(fig: dict) -> None:
