@@ -89,6 +89,8 @@ class Register:
         self.dtype = np.dtype(dtype)
         self._seq = np.ndarray((1,), _U64, buf, offset)
         self._val = np.ndarray((1,), self.dtype, buf, offset + _ALIGN)
+        # a plain number (a watermark, a flag) is copied by indexing; a record needs copy()
+        self._scalar = self.dtype.fields is None and self.dtype.subdtype is None
 
     @staticmethod
     def size(dtype: np.dtype) -> int:
@@ -109,7 +111,7 @@ class Register:
         while True:
             s1 = int(self._seq[0])  # sync: sample the sequence before the payload
             if not s1 & 1:
-                value = self._val[0].copy()
+                value = self._val[0] if self._scalar else self._val[0].copy()
                 if int(self._seq[0]) == s1:  # sync: unchanged after the copy, not torn
                     return value, s1 // 2
             tries += 1
