@@ -121,7 +121,7 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
 
     wall0 = time.perf_counter()
     messages: dict[str, list[tuple[int, dict]]] = {}
-    rec = Recorder(out_dir / "run.mcap") if out_dir is not None else None
+    rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
     try:
         def emit(topic: str, t_ns: int, msg: dict) -> None:
             messages.setdefault(topic, []).append((t_ns, msg))

@@ -53,7 +53,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     boards: dict[str, Board] = {}
     procs: dict[str, mp.Process] = {}
     messages: dict[str, list[tuple[int, dict]]] = {}
-    rec = Recorder(out_dir / "run.mcap") if out_dir is not None else None
+    rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
     try:
         for name, parts in lay.items():
             boards[name] = Board.create(f"{token}_{name}", parts)

@@ -2,7 +2,12 @@
 reads back with the mcap Python reader (CRCs validated). Messages are JSON (orjson, which
 serialises numpy arrays directly: the stdlib encoder was 18x slower on the plant's
 20 kHz stream), chunks are zstd-compressed. Log and publish times are rig time, so a
-virtual run and an inline run of the same config write identical messages."""
+virtual run and an inline run of the same config write identical messages.
+
+The resolved config of the run (every default, file, flag and --set applied) is stored as
+an MCAP metadata record named "rig.config" (its "json" entry), so a log alone is enough to
+rebuild the run's surfaces and arm: `rig report` reads it back with read_config. Logs
+written before that record existed have none; read_config returns None for them."""
 
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ from mcap.writer import CompressionType, Writer
 from shared.telemetry import CHANNELS
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
+CONFIG_METADATA = "rig.config"
 
 
 def _default(obj: object) -> object:
@@ -35,19 +41,22 @@ def encode(message: dict) -> bytes:
 
 
 class Recorder:
-    """Open with a path, write(topic, time_ns, message), close() (also on error).
+    """Open with a path (and the run's config, stored as metadata), write(topic, time_ns,
+    message), close() (also on error).
 
     Messages are serialised in the caller's thread and handed to a writer thread, which
     owns the MCAP writer: chunk compression (zstd releases the GIL) overlaps the rig's
     work on the second core. close() drains the queue and finishes the file."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, config: dict | None = None) -> None:
         self.path = Path(path)
         self._f = self.path.open("wb")
         self._w = Writer(self._f, compression=CompressionType.ZSTD)
         self._q: queue.Queue = queue.Queue(maxsize=256)
         self._error: BaseException | None = None
         self._w.start(profile="", library="dpram-rig")
+        if config is not None:
+            self._w.add_metadata(CONFIG_METADATA, {"json": json.dumps(config)})
         self._ids: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         for ch in CHANNELS:
@@ -113,3 +122,15 @@ def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
             out.setdefault(channel.topic, []).append((message.log_time,
                                                       orjson.loads(message.data)))
     return out
+
+
+def read_config(path: str | Path) -> dict | None:
+    """The resolved config a run's MCAP was written with, or None if the log predates the
+    config record."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        for record in make_reader(f, validate_crcs=True).iter_metadata():
+            if record.name == CONFIG_METADATA:
+                return json.loads(record.metadata["json"])
+    return None
