@@ -100,6 +100,16 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output folder (default runs/latest)")
     run.add_argument("--json", action="store_true", help="print summary.json on stdout")
     _add_config_flags(run)
+
+    rep = sub.add_parser(
+        "report", help="PNG figures and index.html from a run's log",
+        description="Plot a run's MCAP as the thesis's figure kinds (normal force, tracking "
+        "error, Cartesian path with the true and believed wall, force error L2 per cycle, "
+        "beta_hat and xi_hat, force spectrum) and write them with an index.html.")
+    rep.add_argument("run", nargs="?", default="runs/latest", metavar="RUN",
+                     help="a run directory holding run.mcap (and summary.json), or an .mcap "
+                     "file (default runs/latest)")
+    rep.add_argument("--out", metavar="DIR", help="output folder (default RUN/report)")
     return parser
 
 
@@ -254,7 +264,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run}
+def _cmd_report(args: argparse.Namespace) -> int:
+    from host.report import ReportError, write_report
+
+    try:
+        write_report(args.run, args.out, on_written=lambda p: print(p, flush=True))
+    except ReportError as e:
+        raise UsageError(f"rig report: {e}") from None
+    return 0
+
+
+_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run, "report": _cmd_report}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
