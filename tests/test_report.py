@@ -1,0 +1,132 @@
+"""`rig report`: the figures of a short real run, written through the CLI, and what makes
+them readable (labelled axes with units, legends, the walls drawn in)."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import struct
+
+import pytest
+
+from tests.conftest import run_rig
+
+# the wall task at high speed, its segments a quarter as long: two 3 s cycles
+SHORT = ("--clock", "inline", "--speed", "high", "--set", "task.wall.high_speed_time_scale=0.25",
+         "--cycles", "2")
+PNGS = ("normal_force.png", "tracking_error.png", "path.png", "error_l2.png",
+        "estimates.png", "spectrum.png")
+UNIT = re.compile(r"\[.+\]|\(.+\)")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    r = run_rig("run", *SHORT, "--out", str(out), timeout=300)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def run_data(run_dir):
+    from host.report import load_run
+
+    return load_run(run_dir)[0]
+
+
+def _png_size(path) -> tuple[int, int]:
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", path
+    assert data[12:16] == b"IHDR"
+    return struct.unpack(">II", data[16:24])
+
+
+def test_rig_report_writes_every_figure_and_an_index_that_shows_them(run_dir):
+    r = run_rig("report", str(run_dir), timeout=300)
+    assert r.returncode == 0, r.stderr
+    report = run_dir / "report"
+    printed = r.stdout.split()
+    for name in PNGS:
+        path = report / name
+        assert str(path) in printed
+        w, h = _png_size(path)
+        assert w >= 600 and h >= 400, (name, w, h)
+        assert 20_000 < path.stat().st_size < 2_000_000, name
+    index = (report / "index.html").read_text()
+    assert str(report / "index.html") in printed
+    for name in PNGS:
+        assert f'src="{name}"' in index
+    summary = json.loads((run_dir / "summary.json").read_text())
+    assert f"{summary['peak_normal_force_N']:.1f} N" in index  # the summary table
+    assert "predates" not in index  # the config came from the log
+
+
+def test_report_out_flag_and_an_mcap_path(run_dir, tmp_path):
+    r = run_rig("report", str(run_dir / "run.mcap"), "--out", str(tmp_path / "rep"),
+                timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in (tmp_path / "rep").iterdir()) == sorted(
+        [*PNGS, "index.html"])
+
+
+def test_a_run_that_is_not_there_or_not_a_log_is_one_line_and_exit_2(tmp_path):
+    r = run_rig("report", str(tmp_path / "nowhere"), timeout=60)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "run.mcap" in r.stderr
+    (tmp_path / "run.mcap").write_bytes(b"not an mcap file at all")
+    r = run_rig("report", str(tmp_path), timeout=60)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "not a readable run log" in r.stderr
+
+
+def test_every_panel_is_labelled_with_units_and_has_a_legend(run_data):
+    from host.report import FIGURES
+
+    for name, build, _ in FIGURES:
+        fig = build(run_data)
+        assert fig.get_suptitle() and "wall-transition" in fig.get_suptitle(), name
+        assert "mode 5" in fig.get_suptitle() and "transition control" in fig.get_suptitle()
+        for ax in fig.axes:
+            assert UNIT.search(ax.get_ylabel()), (name, ax.get_ylabel())
+            siblings = ax.get_shared_x_axes().get_siblings(ax)
+            assert any(UNIT.search(a.get_xlabel()) for a in siblings), (name, ax.get_title())
+        assert fig.legends or any(ax.get_legend() for ax in fig.axes), name
+
+
+def test_the_force_figure_draws_the_set_point_and_the_path_both_walls(run_data):
+    from host.report import fig_normal_force, fig_path
+
+    labels = {ln.get_label() for ax in fig_normal_force(run_data).axes for ln in ax.lines}
+    assert {"set point $f_{nd}$", "true $f_n$ (plant)", "first contact (plant)"} <= labels
+    fig = fig_path(run_data)
+    assert len(fig.axes) == 2  # the whole task and the first impact
+    for ax in fig.axes:
+        assert ax.get_aspect() == 1.0
+        lines = {ln.get_label(): ln for ln in ax.lines}
+        true = next(ln for lab, ln in lines.items() if lab.startswith("true wall"))
+        believed = next(ln for lab, ln in lines.items() if lab.startswith("believed wall"))
+        # the true wall is zeta closer than the believed one (x in mm at the same y)
+        gap = believed.get_xdata()[0] - true.get_xdata()[0]
+        assert gap == pytest.approx(run_data.cfg["plant"]["wall"]["zeta_m"] * 1e3)
+
+
+def test_a_log_without_the_config_record_is_rebuilt_from_the_summary(run_dir, tmp_path):
+    from host.report import load_run, write_report
+    from shared.recorder import Recorder, read_channels
+
+    old = tmp_path / "old"
+    old.mkdir()
+    shutil.copy(run_dir / "summary.json", old / "summary.json")
+    messages = read_channels(run_dir / "run.mcap")
+    with Recorder(old / "run.mcap") as rec:  # as the recorder wrote logs before the record
+        for topic, msgs in messages.items():
+            for t, m in msgs:
+                rec.write(topic, t, m)
+    data, _ = load_run(old)
+    assert data.config_source == "summary.json"
+    # what summary.json names survives; the --speed and --set of the run do not
+    assert data.cfg["plant"]["wall"]["zeta_m"] == 0.005 and data.cfg["mode"]["number"] == 5
+    paths = write_report(old)
+    assert "predates the config record" in (old / "report" / "index.html").read_text()
+    assert len(paths) == len(PNGS) + 1
