@@ -29,9 +29,9 @@ from matplotlib.figure import Figure  # noqa: E402 - after the backend is chosen
 
 from host.summary import concat  # noqa: E402
 from host.trajectory import generate  # noqa: E402
-from servo_dsp.supervisor import CONSTRAINED, TRANSITION  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
 from shared.recorder import read_channels, read_config  # noqa: E402
+from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
 
 # the 30-40 Hz band the thesis saw on its force signal (SPEC.md section 1)
 BAND_HZ = (30.0, 40.0)

@@ -8,6 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 
+# Host -> servo (the downloaded trajectory table): the phase of the complete task, per row.
+FREE, APPROACH, CONTACT, LEAVE, RETURN = 0, 1, 2, 3, 4
+PHASE_NAMES = ("free", "approach", "contact", "leave", "return")
+
+# Servo -> recorder (the tick telemetry's law field): which control law ran.
+MOTION, TRANSITION, CONSTRAINED, STOPPED = 0, 1, 2, 3
+LAW_NAMES = ("motion", "transition", "constrained", "stopped")
+
 # Force DSP -> host (the force DPRAM ring): one processed sample, or one block average.
 FORCE_RECORD = np.dtype([
     ("sample_ns", np.int64),   # the newest sample the record contains
