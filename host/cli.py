@@ -43,6 +43,18 @@ def _add_config_flags(p: argparse.ArgumentParser) -> None:
                    help="override one config key, e.g. --set plant.contact.stiffness=5e6")
 
 
+def _add_report_parser(sub: argparse._SubParsersAction) -> None:
+    rep = sub.add_parser(
+        "report", help="PNG figures and index.html from a run's log",
+        description="Plot a run's MCAP as the thesis's figure kinds (normal force, tracking "
+        "error, Cartesian path with the true and believed wall, force error L2 per cycle, "
+        "beta_hat and xi_hat, force spectrum) and write them with an index.html.")
+    rep.add_argument("run", nargs="?", default="runs/latest", metavar="RUN",
+                     help="a run directory holding run.mcap (and summary.json), or an .mcap "
+                     "file (default runs/latest)")
+    rep.add_argument("--out", metavar="DIR", help="output folder (default RUN/report)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The whole command tree (also used by the tests to check every --help)."""
     parser = _Parser(prog="rig", description="A software rig of a three-processor "
@@ -66,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="run the thesis's grid (impact.speeds_mps x angles_deg x elbows)")
     imp.add_argument("--json", action="store_true", help="print JSON instead of a table")
     _add_config_flags(imp)
+    _add_report_parser(sub)
 
     run = sub.add_parser(
         "run", help="one full rig run (the complete task by default)",
@@ -100,16 +113,6 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output folder (default runs/latest)")
     run.add_argument("--json", action="store_true", help="print summary.json on stdout")
     _add_config_flags(run)
-
-    rep = sub.add_parser(
-        "report", help="PNG figures and index.html from a run's log",
-        description="Plot a run's MCAP as the thesis's figure kinds (normal force, tracking "
-        "error, Cartesian path with the true and believed wall, force error L2 per cycle, "
-        "beta_hat and xi_hat, force spectrum) and write them with an index.html.")
-    rep.add_argument("run", nargs="?", default="runs/latest", metavar="RUN",
-                     help="a run directory holding run.mcap (and summary.json), or an .mcap "
-                     "file (default runs/latest)")
-    rep.add_argument("--out", metavar="DIR", help="output folder (default RUN/report)")
     return parser
 
 
@@ -264,6 +267,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run}
+
+
 def _cmd_report(args: argparse.Namespace) -> int:
     from host.report import ReportError, write_report
 
@@ -274,7 +280,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-_COMMANDS = {"impact": _cmd_impact, "run": _cmd_run, "report": _cmd_report}
+_COMMANDS["report"] = _cmd_report
 
 
 def main(argv: Sequence[str] | None = None) -> int:
