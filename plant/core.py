@@ -5,15 +5,67 @@ knows about clocks or DPRAM."""
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from plant.burrs import burrs
-from plant.contact import contact_params
-from plant.dynamics import RECORD_WIDTH, advance, write_record
-from plant.ground_truth import ContactMonitor
+from plant.contact import ContactParams, contact_params
+from plant.dynamics import PEN, RECORD_WIDTH, T, advance, write_record
+from plant.ground_truth import ContactMonitor, _track
 from plant.resolver import Resolver
-from plant.sensor import AnalogFrontEnd
+from plant.sensor import AnalogFrontEnd, SensorParams, front_end_chunk
 from shared.arm import ArmParams, arm_params, saturate
-from shared.surface import true_surface
+from shared.records import ANALOG
+from shared.surface import Surface, true_surface
+
+# The chunk kernel takes its constants as one flat array (numba unboxes a NamedTuple
+# argument field by field, microseconds a call): ArmParams, ContactParams, Surface,
+# SensorParams without its seed, then the step, the burr width and the loss gap.
+_N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR = 12, 8, 8, 10
+assert (len(ArmParams._fields), len(ContactParams._fields), len(Surface._fields),
+        len(SensorParams._fields)) == (_N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR + 2)
+assert SensorParams._fields[-2:] == ("seed", "step")
+
+
+@njit(cache=True)
+def unpack_constants(fp: np.ndarray, seed: int) -> tuple:
+    """(arm, contact, surface, sensor, h, burr width, loss gap) from the flat array."""
+    arm = ArmParams(fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8], fp[9],
+                    fp[10], fp[11])
+    cp = ContactParams(fp[12], fp[13], fp[14], fp[15], fp[16], fp[17], fp[18], fp[19])
+    surf = Surface(int(fp[20]), fp[21], fp[22], fp[23], fp[24], fp[25], fp[26], fp[27])
+    sp = SensorParams(fp[28], fp[29], fp[30], fp[31], fp[32], fp[33], fp[34], fp[35],
+                      fp[36], fp[37], seed, fp[38])
+    return arm, cp, surf, sp, fp[39], fp[40], fp[41]
+
+
+@njit(cache=True)
+def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
+           tau_b: np.ndarray, n_a: int, step0: int, burr_pos: np.ndarray, burr_h: np.ndarray,
+           gauge_of_wrench: np.ndarray, bias: np.ndarray, drift: np.ndarray, lp: np.ndarray,
+           lp_state: np.ndarray, ring: np.ndarray, ring_pos: np.ndarray,
+           mon_state: np.ndarray, touches: np.ndarray, losses: np.ndarray, out: np.ndarray,
+           lines_v: np.ndarray, lines_step: np.ndarray) -> tuple:
+    """One chunk of plant steps in one call: saturate the commands, integrate (records
+    into out), fold the records into the contact monitor and the sensor front end (analog
+    lines into lines_v, lines_step and the ring). Returns (saturated steps, touches,
+    losses)."""
+    arm, cp, surf, sp, h, burr_w, gap = unpack_constants(fp, seed)
+    n = out.shape[0]
+    sat = 0
+    a1, a2 = tau_a[0], tau_a[1]
+    if not (abs(a1) <= arm.tau_max1 and abs(a2) <= arm.tau_max2):
+        sat += n_a
+        a1, a2 = saturate(a1, a2, arm)
+    b1, b2 = tau_b[0], tau_b[1]
+    if not (abs(b1) <= arm.tau_max1 and abs(b2) <= arm.tau_max2):
+        sat += n - n_a
+        b1, b2 = saturate(b1, b2, arm)
+    advance(state, np.array([a1, a2]), np.array([b1, b2]), n_a, step0, h, arm, cp, surf,
+            burr_pos, burr_h, burr_w, out)
+    nt, nl = _track(out[:, T], out[:, PEN], gap, mon_state, touches, losses)
+    front_end_chunk(out, sp, gauge_of_wrench, bias, drift, lp, lp_state, True, ring, ring_pos,
+                    lines_v, lines_step)
+    return sat, nt, nl
 
 
 class Plant:
@@ -40,6 +92,12 @@ class Plant:
         first = self.record()
         self.front_end.process(first)
         self.monitor.update(first)
+        fe = self.front_end
+        self._constants = np.array(
+            [*self.arm, *self.contact, *self.surface, *fe.params[:_N_SENSOR], fe.params.step,
+             self.h, self.burr_w, self.monitor.gap], dtype=float)
+        self._seed = fe.params.seed
+        self._touches, self._losses = np.empty(0), np.empty(0)  # the kernel's event buffers
 
     def record(self) -> np.ndarray:
         """The plant's record (columns of plant.dynamics) at the current instant, (1, w)."""
@@ -67,22 +125,23 @@ class Plant:
         """Integrate n_steps under the held torque command tau (or tau for the first
         n_first steps and tau_next after); returns the step records (columns in
         plant.dynamics) and feeds them to the sensor and the contact monitor."""
-        ta = self._saturated(tau, n_first if tau_next is not None else n_steps)
-        tb = ta if tau_next is None else self._saturated(tau_next, n_steps - n_first)
         out = np.empty((n_steps, RECORD_WIDTH))
-        advance(self.state, ta, tb, n_steps if tau_next is None else n_first, self.steps,
-                self.h, self.arm, self.contact, self.surface, self.burr_pos, self.burr_h,
-                self.burr_w, out)
+        lines = np.empty(n_steps, ANALOG)
+        if self._touches.size < n_steps:
+            self._touches, self._losses = np.empty(n_steps), np.empty(n_steps)
+        fe, mon = self.front_end, self.monitor
+        sat, nt, nl = _chunk(
+            self._constants, self._seed, self.state, tau, tau if tau_next is None else tau_next,
+            n_steps if tau_next is None else n_first, self.steps, self.burr_pos, self.burr_h,
+            fe.gauge_of_wrench, fe.bias, fe.drift, fe.lp, fe._state, fe.lines.ring,
+            fe.lines.pos, mon._state, self._touches, self._losses, out, lines["v"],
+            lines["step"])
+        fe.last_lines = lines
         self.steps += n_steps
-        self.monitor.update(out)
-        self.front_end.process(out)
+        self.saturated_steps += sat
+        if nt:
+            mon.touches.extend(self._touches[:nt].tolist())
+        if nl:
+            mon.losses.extend(self._losses[:nl].tolist())
         return out
-
-    def _saturated(self, tau: np.ndarray, steps: int) -> np.ndarray:
-        a = self.arm
-        t1, t2 = float(tau[0]), float(tau[1])
-        if abs(t1) <= a.tau_max1 and abs(t2) <= a.tau_max2:
-            return tau
-        self.saturated_steps += steps
-        return np.array(saturate(t1, t2, a))
 

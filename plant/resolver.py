@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 
 class Resolver:
@@ -26,3 +27,15 @@ class Resolver:
     def read(self, q: np.ndarray) -> np.ndarray:
         """The quantised angle the servo sees."""
         return self.angles(self.counts(q))
+
+
+@njit(cache=True)
+def reading(state: np.ndarray, rad_per_count: np.ndarray, vel_lsb: float, k: int,
+            row: np.ndarray) -> None:
+    """The converter's output for tick k into a RESOLVER row: angles as Resolver.read
+    quantises them, velocities to whole vel_lsb (0: unquantised)."""
+    for j in range(2):
+        row[0].q[j] = math.floor(state[j] / rad_per_count[j]) * rad_per_count[j]
+        qd = state[2 + j]
+        row[0].qd[j] = np.rint(qd / vel_lsb) * vel_lsb if vel_lsb > 0 else qd
+    row[0].k = k

@@ -21,7 +21,8 @@ from numba import njit
 
 from plant.dynamics import FX, FY, Q1, Q2, T
 from plant.noise import gaussian
-from shared.analog import WIDTH, AnalogLines
+from shared.analog import AnalogLines, append_rows
+from shared.records import ANALOG
 
 N_GAUGES = 6
 
@@ -123,6 +124,24 @@ def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndar
             out[k, i] = y
 
 
+@njit(cache=True)
+def front_end_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndarray,
+                    bias: np.ndarray, drift: np.ndarray, lp: np.ndarray, lp_state: np.ndarray,
+                    primed: bool, ring: np.ndarray, ring_pos: np.ndarray, v: np.ndarray,
+                    steps: np.ndarray) -> int:
+    """The analog lines of one chunk of plant records: v (n, 7), the six filtered bridges
+    and the temperature channel, at plant steps `steps` (n,); also kept in the ring of the
+    recent past. Returns the step of the first row."""
+    analog_chunk(records, sp, gauge_of_wrench, bias, drift, lp, lp_state, primed,
+                 v[:, :N_GAUGES])
+    step0 = int(round(records[0, T] / sp.step))
+    for k in range(records.shape[0]):
+        v[k, N_GAUGES] = temperature(records[k, T], sp)
+        steps[k] = step0 + k
+    append_rows(ring, ring_pos, step0, v)
+    return step0
+
+
 class AnalogFrontEnd:
     """The six bridge signals as continuous voltages the force DSP can sample at any time
     within the recent span the plant has integrated (the last two servo periods)."""
@@ -141,24 +160,19 @@ class AnalogFrontEnd:
         # step: the DSP can sample anywhere in the last two servo periods.
         keep = max(4, int(round(2 * cfg["servo"]["period_s"] / self.params.step)) + 2)
         self.lines = AnalogLines(self.params.step, keep)
-        self.last_rows = np.empty((0, WIDTH))
+        self.last_lines = np.empty(0, ANALOG)  # the analog-line records of the last chunk
 
     def process(self, records: np.ndarray) -> np.ndarray:
         """Filter one chunk of plant records into bridge voltages (n, 6) and keep them
         for sampling."""
-        out = np.empty((records.shape[0], N_GAUGES))
-        analog_chunk(records, self.params, self.gauge_of_wrench, self.bias, self.drift,
-                     self.lp, self._state, self._primed, out)
+        lines = np.empty(records.shape[0], ANALOG)
+        v = lines["v"]
+        front_end_chunk(records, self.params, self.gauge_of_wrench, self.bias, self.drift,
+                        self.lp, self._state, self._primed, self.lines.ring, self.lines.pos,
+                        v, lines["step"])
         self._primed = True
-        rows = np.empty((out.shape[0], WIDTH))
-        rows[:, :N_GAUGES] = out
-        p = self.params
-        warm = 1.0 - np.exp(-records[:, T] / p.warmup_tau)
-        rows[:, N_GAUGES] = p.ambient + p.warmup_rise * warm
-        self.step0 = int(round(records[0, T] / p.step))
-        self.lines.append(self.step0, rows)
-        self.last_rows = rows
-        return out
+        self.last_lines = lines
+        return v[:, :N_GAUGES]
 
     def span(self) -> tuple[float, float]:
         """The time span sample() can answer for."""

@@ -10,7 +10,8 @@ from collections.abc import Callable
 import numpy as np
 
 from plant.core import Plant
-from shared.records import ANALOG, RESOLVER, to_ns
+from plant.resolver import reading
+from shared.records import RESOLVER, to_ns
 from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH, plant_truth_message
 
 Sink = Callable[[str, int, dict], None]
@@ -31,20 +32,13 @@ class PlantStage:
     def resolver(self, k: int) -> np.ndarray:
         """The resolver converter's reading now (tick k)."""
         p = self.plant
-        row = np.zeros(1, RESOLVER)
-        row["k"] = k
-        row["q"] = p.resolver.read(p.q)
-        qd = p.qd
-        row["qd"] = np.rint(qd / self.vel_lsb) * self.vel_lsb if self.vel_lsb > 0 else qd
+        row = np.empty(1, RESOLVER)
+        reading(p.state, p.resolver.rad_per_count, self.vel_lsb, k, row)
         return row
 
     def analog(self) -> np.ndarray:
         """The analog-line rows the last integration produced."""
-        fe = self.plant.front_end
-        rows = np.zeros(fe.last_rows.shape[0], ANALOG)
-        rows["step"] = fe.step0 + np.arange(rows.size)
-        rows["v"] = fe.last_rows
-        return rows
+        return self.plant.front_end.last_lines
 
     def initial(self) -> tuple[np.ndarray, np.ndarray]:
         """(resolver at tick 0, analog lines at t = 0)."""

@@ -31,27 +31,41 @@ def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
             out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
 
 
+@njit(cache=True)
+def append_rows(ring: np.ndarray, pos: np.ndarray, step0: int, rows: np.ndarray) -> None:
+    """Rows (n, 7) for steps step0, step0 + 1, ... into the ring; pos = (first step ever
+    recorded, step after the newest). Compiled: the plant's chunk kernel calls it too."""
+    if pos[0] < 0:
+        pos[0] = step0
+    n, keep = rows.shape[0], ring.shape[0]
+    for i in range(max(0, n - keep), n):
+        ring[(step0 + i) % keep] = rows[i]
+    pos[1] = step0 + n
+
+
 class AnalogLines:
     """The last `keep` steps of the analog lines."""
 
     def __init__(self, step_s: float, keep: int) -> None:
         self.h = step_s
-        self._ring = np.zeros((keep, WIDTH))
-        self._first = -1  # first step ever recorded
-        self._next = 0    # step after the newest
+        self.ring = np.zeros((keep, WIDTH))
+        self.pos = np.array([-1, 0], np.int64)  # first step ever recorded, step after newest
+
+    @property
+    def _first(self) -> int:
+        return int(self.pos[0])
+
+    @property
+    def _next(self) -> int:
+        return int(self.pos[1])
 
     def append(self, step0: int, rows: np.ndarray) -> None:
         """Rows (n, 7) for steps step0, step0 + 1, ..."""
-        if self._first < 0:
-            self._first = step0
-        n, keep = rows.shape[0], self._ring.shape[0]
-        idx = np.arange(step0, step0 + n) % keep
-        self._ring[idx[-keep:]] = rows[-keep:]
-        self._next = step0 + n
+        append_rows(self.ring, self.pos, step0, rows)
 
     def span(self) -> tuple[float, float]:
         """The time span sample() can answer for."""
-        first = max(self._first, self._next - self._ring.shape[0])
+        first = max(self._first, self._next - self.ring.shape[0])
         return first * self.h, (self._next - 1) * self.h
 
     def sample(self, times: np.ndarray) -> np.ndarray:
@@ -63,5 +77,5 @@ class AnalogLines:
             raise ValueError(f"analog lines sampled at {times[0]:.6f}..{times[-1]:.6f} s "
                              f"outside the recorded span")
         out = np.empty((times.size, WIDTH))
-        _interpolate(self._ring, self.h, self._next - 1, times, out)
+        _interpolate(self.ring, self.h, self._next - 1, times, out)
         return out

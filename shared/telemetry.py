@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -63,14 +64,26 @@ CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, S
 BY_TOPIC = {c.topic: c for c in CHANNELS}
 
 
+# Columns of the plant's step records (plant.dynamics) the truth stream logs, in order.
+_TRUTH_COLUMNS = (1, 2, 3, 4, 7, 8, 9)
+
+
+@njit(cache=True)
+def _truth_columns(records: np.ndarray, t_ns: np.ndarray, x: np.ndarray) -> None:
+    for k in range(records.shape[0]):
+        t_ns[k] = np.int64(np.rint(records[k, 0] * 1e9))
+        for j in range(len(_TRUTH_COLUMNS)):
+            x[j, k] = np.float32(records[k, _TRUTH_COLUMNS[j]])
+
+
 def plant_truth_message(records: np.ndarray) -> dict:
     """A /plant/truth batch from plant step records (columns of plant.dynamics)."""
-    x = records.T.astype(np.float32)  # one conversion, rows are the columns
-    return {
-        "t_ns": np.rint(records[:, 0] * 1e9).astype(np.int64),
-        "q1": x[1], "q2": x[2], "qd1": x[3], "qd2": x[4], "f_n": x[7], "f_t": x[8],
-        "pen": x[9],
-    }
+    n = records.shape[0]
+    t_ns = np.empty(n, np.int64)
+    x = np.empty((len(_TRUTH_COLUMNS), n), np.float32)
+    _truth_columns(records, t_ns, x)
+    return {"t_ns": t_ns, "q1": x[0], "q2": x[1], "qd1": x[2], "qd2": x[3], "f_n": x[4],
+            "f_t": x[5], "pen": x[6]}
 
 
 def force_records_message(rec: np.ndarray) -> dict:

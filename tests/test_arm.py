@@ -134,3 +134,25 @@ def test_resolver_quantises_to_counts(cfg):
     read = plant.resolver.read(plant.q)
     step = 2 * np.pi / 156400
     assert np.all(plant.q - read >= 0) and np.all(plant.q - read < step)
+
+
+def test_resolver_reading_kernel_matches_the_converter(cfg):
+    from plant.resolver import reading
+    from shared.records import RESOLVER
+
+    plant = Plant(cfg, 1, np.array([0.123456789, -0.5]), np.array([0.31, -1.7]))
+    row = np.empty(1, RESOLVER)
+    reading(plant.state, plant.resolver.rad_per_count, 0.01, 7, row)
+    assert row["k"][0] == 7
+    np.testing.assert_array_equal(row["q"][0], plant.resolver.read(plant.q))
+    np.testing.assert_array_equal(row["qd"][0], np.rint(plant.qd / 0.01) * 0.01)
+
+
+def test_chunk_kernel_constants_unpack_to_the_plant_parameters(cfg):
+    from plant.core import unpack_constants
+
+    plant = Plant(cfg, 12345, np.array([0.3, 1.2]))
+    arm, cp, surf, sp, h, burr_w, gap = unpack_constants(plant._constants, plant._seed)
+    assert (arm, cp, surf, sp) == (plant.arm, plant.contact, plant.surface,
+                                   plant.front_end.params)
+    assert (h, burr_w, gap) == (plant.h, plant.burr_w, plant.monitor.gap)
