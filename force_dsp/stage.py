@@ -13,7 +13,7 @@ from force_dsp.adc import Adc
 from force_dsp.core import ForceDspCore, sample_times_ns
 from shared.analog import AnalogLines
 from shared.records import FORCE_RECORD, to_ns
-from shared.telemetry import FORCE_SAMPLES, force_records_message
+from shared.telemetry import FORCE_SAMPLES
 
 Sink = Callable[[str, int, dict], None]
 
@@ -45,8 +45,7 @@ class ForceDspStage:
             counts, sat = self.adc.convert_many(rows[:, :6])
             recs = self.core.process(times, counts, sat, rows[:, 6])
             if recs.size:
-                self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]),
-                          force_records_message(recs))
+                self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]), recs)
                 self.held = recs if self.held.size == 0 else np.concatenate((self.held, recs))
         n = int(np.searchsorted(self.held["publish_ns"], t1, "right")) if self.held.size else 0
         out, self.held = self.held[:n], self.held[n:]

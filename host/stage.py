@@ -12,7 +12,6 @@ import numpy as np
 from host.forwarding import ForwarderCore
 from shared.records import FORCE_FIELD, to_ns
 from shared.telemetry import FORCE_FIELD as FIELD_CH
-from shared.telemetry import force_field_message
 
 Sink = Callable[[str, int, dict], None]
 
@@ -29,7 +28,7 @@ class HostStage:
         if records.size:
             writes = self.core.forward(records)
             if writes.size:
-                self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), force_field_message(writes))
+                self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), writes)
                 self.held = writes if self.held.size == 0 else np.concatenate((self.held, writes))
         t1 = (k + 1) * self.T
         n = int(np.searchsorted(self.held["write_ns"], t1, "right")) if self.held.size else 0

@@ -12,7 +12,7 @@ import numpy as np
 from plant.core import Plant
 from plant.resolver import reading
 from shared.records import RESOLVER, to_ns
-from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH, plant_truth_message
+from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH, plant_truth_rows
 
 Sink = Callable[[str, int, dict], None]
 
@@ -50,7 +50,7 @@ class PlantStage:
         recs = p.advance(self.tau_prev, self.steps, tau, self.before)
         self.tau_prev = tau
         t_k = k * self.steps * to_ns(p.h)
-        self.sink(PLANT_TRUTH.topic, t_k, plant_truth_message(recs))
+        self.sink(PLANT_TRUTH.topic, t_k, plant_truth_rows(recs))
         mon = p.monitor
         for t_ev in mon.touches[self._touch:]:
             self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "touch"})

@@ -11,7 +11,7 @@ import numpy as np
 from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
 from servo_dsp.supervisor import LAW_NAMES
 from shared.records import FORCE_FIELD, TORQUE, to_ns
-from shared.telemetry import SERVO_EVENTS, SERVO_TICK, TickBatch
+from shared.telemetry import SERVO_EVENTS, SERVO_TICK, tick_rows
 
 Sink = Callable[[str, int, dict], None]
 
@@ -21,7 +21,7 @@ class ServoStage:
         self.core = ServoCore(cfg, table)
         self.table = table
         self.sink = sink
-        self.ticks = TickBatch()
+        self.ticks: list[tuple] = []  # /servo/tick rows not yet sent, SERVO_TICK order
         self.batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
         self.n = table["phase"].size
         self.last_law = -1
@@ -39,7 +39,14 @@ class ServoStage:
                                             f["force"].copy(), int(f["sample_ns"]),
                                             int(f["window"])))
         t_k = k * self.period_ns
-        self.ticks.add(t_k, tel, float(self.table["contact_force"][min(k, self.n - 1)]))
+        q, qd, q_d, qd_d, ev, tau_, beta = (tel["q"], tel["qd"], tel["q_d"], tel["qd_d"],
+                                            tel["ev"], tel["tau"], tel["beta_hat"])
+        self.ticks.append((
+            tel["k"], t_k, tel["out_ns"], tel["law"], tel["phase"], tel["cycle"], q[0], q[1],
+            qd[0], qd[1], q_d[0], q_d[1], qd_d[0], qd_d[1], ev[0], ev[1], tau_[0], tau_[1],
+            tel["f_n"], tel["f_t"], float(self.table["contact_force"][min(k, self.n - 1)]),
+            tel["sample_ns"], tel["window"], beta[0], beta[1], beta[2], tel["xi_hat"],
+            tel["e_vfn"], tel["fault"]))
         if tel["law"] != self.last_law:
             detail = LAW_NAMES[tel["law"]]
             if tel["fault"]:
@@ -54,6 +61,7 @@ class ServoStage:
         return row
 
     def flush(self) -> None:
-        if self.ticks.rows:
-            msg = self.ticks.take()
-            self.sink(SERVO_TICK.topic, int(msg["t_ns"][0]), msg)
+        if self.ticks:
+            rows = tick_rows(self.ticks)
+            self.ticks = []
+            self.sink(SERVO_TICK.topic, int(rows["t_ns"][0]), rows)

@@ -3,6 +3,10 @@ JSON messages with a JSON Schema each (so Foxglove decodes them). High-rate stre
 one message per batch, every field an array of the batch's values, each row with its own
 time, so nothing is dropped or decimated.
 
+A processor hands a batched channel its rows as one structured array (the channel's
+`rows` dtype: a record layout of shared.records or the channel's own); the Batcher joins
+them and splits the columns out once per message, not once per tick.
+
 Integer fields are exact; physical quantities of the plant's 20 kHz truth stream are
 logged as float32 (7 significant digits) to keep the file small; everything else is
 float64."""
@@ -14,6 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from shared.records import FORCE_FIELD as FIELD_RECORD
+from shared.records import FORCE_RECORD
+
 
 @dataclass(frozen=True)
 class Channel:
@@ -21,6 +28,9 @@ class Channel:
     description: str
     fields: dict[str, str]  # name -> "integer" | "number" | "string"; arrays in batched
     batched: bool
+    rows: np.dtype | None = None  # batched: the layout of the rows a processor sends
+    # batched: message field -> (row field, column of a vector field or None), if not 1:1
+    columns: dict[str, tuple[str, int | None]] | None = None
 
     def schema(self) -> dict:
         def prop(kind: str) -> dict:
@@ -32,30 +42,49 @@ class Channel:
             "required": list(self.fields),
         }
 
+    def message(self, rows: np.ndarray) -> dict:
+        """A batched channel's message from its rows: one contiguous array per field."""
+        cols = self.columns or {name: (name, None) for name in self.fields}
+        return {name: np.ascontiguousarray(rows[f] if i is None else rows[f][:, i])
+                for name, (f, i) in cols.items()}
+
 
 _I, _N, _S = "integer", "number", "string"
 
-PLANT_TRUTH = Channel("/plant/truth", "True plant state at every integration step", {
-    "t_ns": _I, "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "f_n": _N, "f_t": _N, "pen": _N,
-}, batched=True)
+_TRUTH_FIELDS = {"t_ns": _I, "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "f_n": _N, "f_t": _N,
+                 "pen": _N}
+PLANT_TRUTH = Channel("/plant/truth", "True plant state at every integration step",
+                      _TRUTH_FIELDS, batched=True, rows=np.dtype(
+                          [(n, np.int64 if k == _I else np.float32)
+                           for n, k in _TRUTH_FIELDS.items()]))
 PLANT_EVENTS = Channel("/plant/events", "True contact events: touch (penetration > 0) and "
                        "loss (tip left by more than the loss gap)",
                        {"t_ns": _I, "kind": _S}, batched=False)
 FORCE_SAMPLES = Channel("/force_dsp/records", "Records the force DSP published", {
     "sample_ns": _I, "publish_ns": _I, "seq": _I, "fx": _N, "fy": _N, "fz": _N, "mx": _N,
     "my": _N, "mz": _N, "count": _I, "flags": _I,
-}, batched=True)
+}, batched=True, rows=FORCE_RECORD, columns={
+    "sample_ns": ("sample_ns", None), "publish_ns": ("publish_ns", None), "seq": ("seq", None),
+    **{c: ("wrench", i) for i, c in enumerate(("fx", "fy", "fz", "mx", "my", "mz"))},
+    "count": ("count", None), "flags": ("flags", None)})
 FORCE_FIELD = Channel("/host/force_field", "Writes of the servo DPRAM force field", {
     "sample_ns": _I, "write_ns": _I, "seq": _I, "fx": _N, "fy": _N, "fz": _N, "window": _I,
     "flags": _I,
-}, batched=True)
-SERVO_TICK = Channel("/servo/tick", "One servo tick: what it read, decided and output", {
+}, batched=True, rows=FIELD_RECORD, columns={
+    "sample_ns": ("sample_ns", None), "write_ns": ("write_ns", None), "seq": ("seq", None),
+    **{c: ("force", i) for i, c in enumerate(("fx", "fy", "fz"))},
+    "window": ("window", None), "flags": ("flags", None)})
+_TICK_FIELDS = {
     "k": _I, "t_ns": _I, "out_ns": _I, "law": _I, "phase": _I, "cycle": _I,
     "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "q1_d": _N, "q2_d": _N, "qd1_d": _N,
     "qd2_d": _N, "ev1": _N, "ev2": _N, "tau1": _N, "tau2": _N, "f_n": _N, "f_t": _N,
     "f_nd": _N, "sample_ns": _I, "window": _I, "beta1": _N, "beta2": _N, "beta3": _N,
     "xi_hat": _N, "e_vfn": _N, "fault": _I,
-}, batched=True)
+}
+SERVO_TICK = Channel("/servo/tick", "One servo tick: what it read, decided and output",
+                     _TICK_FIELDS, batched=True, rows=np.dtype(
+                         [(n, np.int64 if k == _I else np.float64)
+                          for n, k in _TICK_FIELDS.items()]))
 SERVO_EVENTS = Channel("/servo/events", "Law switches, impacts and faults", {
     "t_ns": _I, "kind": _S, "detail": _S,
 }, batched=False)
@@ -64,99 +93,57 @@ CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, S
 BY_TOPIC = {c.topic: c for c in CHANNELS}
 
 
-# Columns of the plant's step records (plant.dynamics) the truth stream logs, in order.
-_TRUTH_COLUMNS = (1, 2, 3, 4, 7, 8, 9)
-
-
 @njit(cache=True)
-def _truth_columns(records: np.ndarray, t_ns: np.ndarray, x: np.ndarray) -> None:
+def _truth_rows(records: np.ndarray, rows: np.ndarray) -> None:
     for k in range(records.shape[0]):
-        t_ns[k] = np.int64(np.rint(records[k, 0] * 1e9))
-        for j in range(len(_TRUTH_COLUMNS)):
-            x[j, k] = np.float32(records[k, _TRUTH_COLUMNS[j]])
+        r = rows[k]
+        r.t_ns = np.int64(np.rint(records[k, 0] * 1e9))
+        r.q1, r.q2 = np.float32(records[k, 1]), np.float32(records[k, 2])
+        r.qd1, r.qd2 = np.float32(records[k, 3]), np.float32(records[k, 4])
+        r.f_n, r.f_t = np.float32(records[k, 7]), np.float32(records[k, 8])
+        r.pen = np.float32(records[k, 9])
 
 
-def plant_truth_message(records: np.ndarray) -> dict:
-    """A /plant/truth batch from plant step records (columns of plant.dynamics)."""
-    n = records.shape[0]
-    t_ns = np.empty(n, np.int64)
-    x = np.empty((len(_TRUTH_COLUMNS), n), np.float32)
-    _truth_columns(records, t_ns, x)
-    return {"t_ns": t_ns, "q1": x[0], "q2": x[1], "qd1": x[2], "qd2": x[3], "f_n": x[4],
-            "f_t": x[5], "pen": x[6]}
+def plant_truth_rows(records: np.ndarray) -> np.ndarray:
+    """/plant/truth rows from plant step records (columns of plant.dynamics)."""
+    rows = np.empty(records.shape[0], PLANT_TRUTH.rows)
+    _truth_rows(records, rows)
+    return rows
 
 
-def force_records_message(rec: np.ndarray) -> dict:
-    w = rec["wrench"]
-    return {"sample_ns": rec["sample_ns"], "publish_ns": rec["publish_ns"], "seq": rec["seq"],
-            "fx": w[:, 0], "fy": w[:, 1], "fz": w[:, 2], "mx": w[:, 3], "my": w[:, 4],
-            "mz": w[:, 5], "count": rec["count"], "flags": rec["flags"]}
-
-
-def force_field_message(rec: np.ndarray) -> dict:
-    f = rec["force"]
-    return {"sample_ns": rec["sample_ns"], "write_ns": rec["write_ns"], "seq": rec["seq"],
-            "fx": f[:, 0], "fy": f[:, 1], "fz": f[:, 2], "window": rec["window"],
-            "flags": rec["flags"]}
-
-
-class TickBatch:
-    """Collects servo ticks and emits them as one /servo/tick batch."""
-
-    def __init__(self) -> None:
-        self.rows: list[dict] = []
-
-    def add(self, t_ns: int, tel: dict, f_nd: float) -> None:
-        self.rows.append({
-            "k": tel["k"], "t_ns": t_ns, "out_ns": tel["out_ns"], "law": tel["law"],
-            "phase": tel["phase"], "cycle": tel["cycle"], "q1": tel["q"][0], "q2": tel["q"][1],
-            "qd1": tel["qd"][0], "qd2": tel["qd"][1], "q1_d": tel["q_d"][0],
-            "q2_d": tel["q_d"][1], "qd1_d": tel["qd_d"][0], "qd2_d": tel["qd_d"][1],
-            "ev1": tel["ev"][0], "ev2": tel["ev"][1], "tau1": tel["tau"][0],
-            "tau2": tel["tau"][1], "f_n": tel["f_n"], "f_t": tel["f_t"], "f_nd": f_nd,
-            "sample_ns": tel["sample_ns"], "window": tel["window"],
-            "beta1": tel["beta_hat"][0], "beta2": tel["beta_hat"][1],
-            "beta3": tel["beta_hat"][2], "xi_hat": tel["xi_hat"], "e_vfn": tel["e_vfn"],
-            "fault": tel["fault"],
-        })
-
-    def take(self) -> dict:
-        names = SERVO_TICK.fields
-        msg = {}
-        for name, kind in names.items():
-            vals = [r[name] for r in self.rows]
-            msg[name] = np.array(vals, dtype=np.int64 if kind == "integer" else np.float64)
-        self.rows = []
-        return msg
+def tick_rows(ticks: list[tuple]) -> np.ndarray:
+    """/servo/tick rows from one tuple per tick, in SERVO_TICK's field order."""
+    return np.array(ticks, SERVO_TICK.rows)
 
 
 class Batcher:
-    """Joins a batched channel's messages over a span of rig time into one message (fewer,
+    """Joins a batched channel's rows over a span of rig time into one message (fewer,
     larger messages: the recorder's cost is per message as much as per byte)."""
 
     def __init__(self, emit, span_ns: int) -> None:  # noqa: ANN001
         self.emit = emit
         self.span_ns = span_ns
-        self._parts: dict[str, list[dict]] = {}
+        self._parts: dict[str, list[np.ndarray]] = {}
         self._t0: dict[str, int] = {}
 
-    def __call__(self, topic: str, t_ns: int, msg: dict) -> None:
+    def __call__(self, topic: str, t_ns: int, msg: dict | np.ndarray) -> None:
+        """msg: a dict for an unbatched channel, the rows for a batched one."""
         if not BY_TOPIC[topic].batched:
             self.emit(topic, t_ns, msg)
             return
-        if topic not in self._parts:
-            self._parts[topic] = []
+        parts = self._parts.get(topic)
+        if parts is None:
+            parts = self._parts[topic] = []
             self._t0[topic] = t_ns
-        self._parts[topic].append(msg)
+        parts.append(msg)
         if t_ns - self._t0[topic] >= self.span_ns:
             self._flush(topic)
 
     def _flush(self, topic: str) -> None:
         parts = self._parts.pop(topic)
         t0 = self._t0.pop(topic)
-        joined = parts[0] if len(parts) == 1 else {
-            k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-        self.emit(topic, t0, joined)
+        rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        self.emit(topic, t0, BY_TOPIC[topic].message(rows))
 
     def flush(self) -> None:
         """Emit everything held (end of run)."""
