@@ -17,6 +17,8 @@ import math
 import numpy as np
 from numba import njit
 
+from force_dsp.adc import Adc, _quantise
+from shared.analog import AnalogLines, _interpolate
 from shared.records import (
     FLAG_OVER_LIMIT,
     FLAG_SATURATED,
@@ -49,6 +51,68 @@ def _calibrate(counts: np.ndarray, temperature: np.ndarray, saturated: np.ndarra
         flags[i] = f
 
 
+@njit(cache=True)
+def _emit(w: np.ndarray, flags: np.ndarray, times: np.ndarray, compute_ns: int, block: int,
+          st: np.ndarray, pend: np.ndarray, out: np.ndarray) -> int:
+    """Records of calibrated samples into out: one per sample, or (block > 1) one per
+    completed block, its mean, stamped with its newest sample. st = (next seq, samples
+    pending in the block, their flags), pend = their sum (in order, as numpy's mean sums
+    rows). Returns how many records."""
+    m = 0
+    for i in range(times.shape[0]):
+        if block == 1:
+            r = out[m]
+            r.sample_ns, r.publish_ns, r.seq = times[i], times[i] + compute_ns, st[0]
+            for c in range(6):
+                r.wrench[c] = w[i, c]
+            r.count, r.flags = 1, flags[i]
+            st[0] += 1
+            m += 1
+            continue
+        for c in range(6):
+            pend[c] = w[i, c] if st[1] == 0 else pend[c] + w[i, c]
+        st[1] += 1
+        st[2] |= flags[i]
+        if st[1] == block:
+            r = out[m]
+            r.sample_ns, r.publish_ns, r.seq = times[i], times[i] + compute_ns, st[0]
+            for c in range(6):
+                r.wrench[c] = pend[c] / block
+            r.count, r.flags = block, st[2]
+            st[0] += 1
+            st[1] = 0
+            st[2] = 0
+            m += 1
+    return m
+
+
+@njit(cache=True)
+def _program(ring: np.ndarray, pos: np.ndarray, h: float, times: np.ndarray, adc_lsb: float,
+             lo: int, hi: int, lsb: float, bias_v: np.ndarray, bias_temp: float,
+             drift: np.ndarray, C: np.ndarray, tip_offset: float, limit: float,
+             compute_ns: int, block: int, st: np.ndarray, pend: np.ndarray,
+             out: np.ndarray) -> int:
+    """Once biased, the DSP's whole program for a batch of sampling instants (ns): sample
+    the analog lines (ring and pos of shared.analog.AnalogLines), convert, calibrate,
+    publish. Returns how many records went into out, -1 if a time is outside the lines'
+    span (nothing done)."""
+    n = times.shape[0]
+    t = times * 1e-9
+    first = max(pos[0], pos[1] - ring.shape[0]) * h
+    if pos[0] < 0 or t[0] < first - 1e-12 or t[n - 1] > (pos[1] - 1) * h + 1e-12:
+        return -1
+    lines = np.empty((n, ring.shape[1]))
+    _interpolate(ring, h, pos[1] - 1, t, lines)
+    counts = np.empty((n, 6), np.int32)
+    sat = np.empty(n, np.bool_)
+    _quantise(lines[:, :6], adc_lsb, lo, hi, counts, sat)
+    w = np.empty((n, 6))
+    flags = np.empty(n, np.uint32)
+    _calibrate(counts, lines[:, 6], sat, lsb, bias_v, bias_temp, drift, C, tip_offset, limit,
+               w, flags)
+    return _emit(w, flags, times, compute_ns, block, st, pend, out)
+
+
 class ForceDspCore:
     """Step function of the sensor DSP: process(samples) -> force records."""
 
@@ -66,9 +130,13 @@ class ForceDspCore:
         self._bias_temp: list[float] = []
         self.bias_v: np.ndarray | None = None
         self.bias_temp = 0.0
-        self._pending: list[np.ndarray] = []  # wrenches of the block being averaged
-        self._pending_flags = 0
-        self.seq = 0
+        # (next seq, samples in the block being averaged, their flags) and their sum
+        self._st = np.zeros(3, np.int64)
+        self._pend = np.zeros(6)
+
+    @property
+    def seq(self) -> int:
+        return int(self._st[0])
 
     def wrench(self, counts: np.ndarray, temperature: np.ndarray,
                saturated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +153,6 @@ class ForceDspCore:
     def process(self, sample_ns: np.ndarray, counts: np.ndarray, saturated: np.ndarray,
                 temperature: np.ndarray) -> np.ndarray:
         """Process a batch of samples (in time order); returns the records it publishes."""
-        out = []
         start = 0
         n = sample_ns.size
         if self.bias_v is None:  # start-up: average unloaded samples for the bias
@@ -99,33 +166,37 @@ class ForceDspCore:
         if self.bias_v is None or start >= n:
             return np.zeros(0, FORCE_RECORD)
         w, flags = self.wrench(counts[start:], temperature[start:], saturated[start:])
-        times = sample_ns[start:]
-        if self.block == 1:
-            rec = np.zeros(times.size, FORCE_RECORD)
-            rec["sample_ns"] = times
-            rec["publish_ns"] = times + self.compute_ns
-            rec["seq"] = self.seq + np.arange(times.size)
-            rec["wrench"] = w
-            rec["count"] = 1
-            rec["flags"] = flags
-            self.seq += times.size
-            return rec
-        for i in range(times.size):  # mode 3: one record per completed block
-            self._pending.append(w[i])
-            self._pending_flags |= int(flags[i])
-            if len(self._pending) == self.block:
-                r = np.zeros(1, FORCE_RECORD)
-                r["sample_ns"] = times[i]
-                r["publish_ns"] = times[i] + self.compute_ns
-                r["seq"] = self.seq
-                r["wrench"] = np.mean(self._pending, axis=0)
-                r["count"] = self.block
-                r["flags"] = self._pending_flags
-                self.seq += 1
-                out.append(r)
-                self._pending = []
-                self._pending_flags = 0
-        return np.concatenate(out) if out else np.zeros(0, FORCE_RECORD)
+        times = np.ascontiguousarray(sample_ns[start:], dtype=np.int64)
+        out = np.empty(times.size, FORCE_RECORD)
+        return out[:_emit(w, flags, times, self.compute_ns, self.block, self._st, self._pend,
+                          out)]
+
+    def sample_and_process(self, lines: AnalogLines, adc: Adc, sample_ns: np.ndarray
+                           ) -> np.ndarray:
+        """process() of the ADC's conversions of the analog lines at sample_ns (in time
+        order); once the bias is known, in one compiled call."""
+        n = sample_ns.size
+        if self.bias_v is None or n == 0:
+            rows = lines.sample(sample_ns * 1e-9)
+            counts, sat = adc.convert_many(rows[:, :6])
+            return self.process(sample_ns, counts, sat, rows[:, 6])
+        out = np.empty(n, FORCE_RECORD)
+        m = _program(lines.ring, lines.pos, lines.h, sample_ns, adc.lsb, adc.lo, adc.hi,
+                     self.lsb, self.bias_v, self.bias_temp, self.drift, self.calibration,
+                     self.tip_offset, self.limit, self.compute_ns, self.block, self._st,
+                     self._pend, out)
+        if m < 0:
+            lines.sample(sample_ns * 1e-9)  # raises, naming the span
+        return out[:m]
+
+
+@njit(cache=True)
+def published(records: np.ndarray, t_ns: int) -> int:
+    """How many of records (FORCE_RECORD, in publish order) are published by t_ns."""
+    n = 0
+    while n < records.shape[0] and records[n].publish_ns <= t_ns:
+        n += 1
+    return n
 
 
 def sample_times_ns(cfg: dict, t0_ns: int, t1_ns: int) -> np.ndarray:

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from force_dsp.adc import Adc
-from force_dsp.core import ForceDspCore, sample_times_ns
+from force_dsp.core import ForceDspCore, published, sample_times_ns
 from shared.analog import AnalogLines
 from shared.records import FORCE_RECORD, to_ns
 from shared.telemetry import FORCE_SAMPLES
@@ -27,6 +27,8 @@ class ForceDspStage:
         keep = max(4, int(round(2 * cfg["servo"]["period_s"] / h)) + 2)
         self.lines = AnalogLines(h, keep)
         self.schedule = sample_times_ns(cfg, 0, n_ticks * self.T)
+        # where each tick's sampling instants start in the schedule (tick k: [b_k, b_k+1))
+        self._bounds = np.searchsorted(self.schedule, np.arange(n_ticks + 1) * self.T).tolist()
         self.held = np.zeros(0, FORCE_RECORD)
         self.sink = sink
 
@@ -37,16 +39,16 @@ class ForceDspStage:
 
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""
-        t0, t1 = k * self.T, (k + 1) * self.T
-        i0, i1 = np.searchsorted(self.schedule, (t0, t1))
-        times = self.schedule[i0:i1]
-        if times.size:
-            rows = self.lines.sample(times * 1e-9)
-            counts, sat = self.adc.convert_many(rows[:, :6])
-            recs = self.core.process(times, counts, sat, rows[:, 6])
+        t1 = (k + 1) * self.T
+        b = self._bounds
+        i0, i1 = (b[k], b[k + 1]) if k + 1 < len(b) else (self.schedule.size,) * 2
+        if i1 > i0:
+            recs = self.core.sample_and_process(self.lines, self.adc, self.schedule[i0:i1])
             if recs.size:
-                self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]), recs)
+                self.sink(FORCE_SAMPLES.topic, int(recs[0]["sample_ns"]), recs)
                 self.held = recs if self.held.size == 0 else np.concatenate((self.held, recs))
-        n = int(np.searchsorted(self.held["publish_ns"], t1, "right")) if self.held.size else 0
+        if self.held.size == 0:
+            return self.held
+        n = published(self.held, t1)
         out, self.held = self.held[:n], self.held[n:]
         return out

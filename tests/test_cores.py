@@ -139,3 +139,33 @@ def test_supervisor_direct_switch_follows_the_plan_only(cfg):
     assert sup.step(1, 0, 80.0).law == MOTION  # contact ignored
     assert sup.step(CONTACT, 0, 0.0).law == CONSTRAINED
     assert sup.step(LEAVE, 0, 0.0).law == MOTION
+
+
+@pytest.mark.parametrize("block", ["none", "block"])
+def test_force_dsp_compiled_program_matches_its_steps(cfg, block):
+    """sample_and_process (one compiled call once biased) gives the records of sampling,
+    converting and processing step by step, block averages straddling batches included."""
+    import copy
+
+    from force_dsp.adc import Adc
+    from shared.analog import AnalogLines
+
+    cfg["force_dsp"]["filter"] = block
+    h = cfg["plant"]["integration"]["step_s"]
+    lines = AnalogLines(h, 200)
+    rng = np.random.default_rng(4)
+    rows = np.cumsum(rng.normal(0.0, 0.01, (200, 7)), axis=0)
+    rows[:, 6] += 22.0
+    lines.append(0, rows)
+    adc = Adc.from_config(cfg)
+    fast, slow = ForceDspCore(cfg), ForceDspCore(cfg)
+    times = np.arange(0, int(199 * h * 1e9), 250_000, dtype=np.int64)
+    for part in np.array_split(times, 7):  # the first batches measure the bias
+        got = fast.sample_and_process(lines, adc, part)
+        v = lines.sample(part * 1e-9)
+        counts, sat = adc.convert_many(v[:, :6])
+        want = slow.process(part, counts, sat, v[:, 6])
+        assert got.tobytes() == want.tobytes()
+    assert fast.seq == slow.seq > 0
+    with pytest.raises(ValueError, match="outside"):
+        copy.deepcopy(fast).sample_and_process(lines, adc, times[-1:] + 10**9)
