@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from host.filters import make_filter
+from host.filters import _run, make_filter
 from shared.records import FORCE_FIELD, to_ns
 
 
@@ -31,11 +31,36 @@ class ForwarderCore:
         """Field writes for records (FORCE_RECORD, in publish order)."""
         if records.size == 0:
             return np.zeros(0, FORCE_FIELD)
-        value, window = self.filter.run(records["wrench"][:, :3])
+        f = self.filter
         out = np.empty(records.size, FORCE_FIELD)
-        m = _writes(records, value, window, self.poll_ns, self.forward_ns, self.seq, out)
+        m = _forward(records, f.kind, f.n, f.threshold, f.ring, f.state, self.poll_ns,
+                     self.forward_ns, self.seq, out)
         self.seq += m
         return out[:m]
+
+
+@njit(cache=True)
+def _forward(records: np.ndarray, kind: int, n: int, threshold: float, ring: np.ndarray,
+             state: np.ndarray, poll_ns: int, forward_ns: int, seq0: int, out: np.ndarray
+             ) -> int:
+    """Filter the records' forces (host.filters) and make the field writes, in one call."""
+    x = np.empty((records.shape[0], 3))
+    for i in range(records.shape[0]):
+        for j in range(3):
+            x[i, j] = records[i].wrench[j]
+    value = np.empty((records.shape[0], 3))
+    window = np.empty(records.shape[0], np.int32)
+    _run(kind, n, threshold, x, ring, state, value, window)
+    return _writes(records, value, window, poll_ns, forward_ns, seq0, out)
+
+
+@njit(cache=True)
+def landed(writes: np.ndarray, t_ns: int) -> int:
+    """How many of writes (FORCE_FIELD, in order) have landed by t_ns."""
+    n = 0
+    while n < writes.shape[0] and writes[n].write_ns <= t_ns:
+        n += 1
+    return n
 
 
 @njit(cache=True)

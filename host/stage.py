@@ -9,7 +9,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from host.forwarding import ForwarderCore
+from host.forwarding import ForwarderCore, landed
 from shared.records import FORCE_FIELD, to_ns
 from shared.telemetry import FORCE_FIELD as FIELD_CH
 
@@ -28,9 +28,10 @@ class HostStage:
         if records.size:
             writes = self.core.forward(records)
             if writes.size:
-                self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), writes)
+                self.sink(FIELD_CH.topic, int(writes[0]["write_ns"]), writes)
                 self.held = writes if self.held.size == 0 else np.concatenate((self.held, writes))
-        t1 = (k + 1) * self.T
-        n = int(np.searchsorted(self.held["write_ns"], t1, "right")) if self.held.size else 0
+        if self.held.size == 0:
+            return self.held
+        n = landed(self.held, (k + 1) * self.T)
         out, self.held = self.held[:n], self.held[n:]
         return out
