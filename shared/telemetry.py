@@ -131,6 +131,9 @@ class Batcher:
         if not BY_TOPIC[topic].batched:
             self.emit(topic, t_ns, msg)
             return
+        dt = BY_TOPIC[topic].rows
+        if msg.dtype is not dt and msg.dtype != dt:
+            raise TypeError(f"{topic} takes rows of {dt}, got {msg.dtype}")
         parts = self._parts.get(topic)
         if parts is None:
             parts = self._parts[topic] = []
@@ -142,8 +145,12 @@ class Batcher:
     def _flush(self, topic: str) -> None:
         parts = self._parts.pop(topic)
         t0 = self._t0.pop(topic)
-        rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
-        self.emit(topic, t0, BY_TOPIC[topic].message(rows))
+        ch = BY_TOPIC[topic]
+        # joined as bytes: np.concatenate promotes structured dtypes field by field in
+        # Python (0.5 ms for 26 parts)
+        rows = parts[0] if len(parts) == 1 else np.frombuffer(
+            bytearray(b"".join([p.tobytes() for p in parts])), ch.rows)
+        self.emit(topic, t0, ch.message(rows))
 
     def flush(self) -> None:
         """Emit everything held (end of run)."""
