@@ -12,7 +12,7 @@ import numpy as np
 from force_dsp.adc import Adc
 from force_dsp.core import ForceDspCore, published, sample_times_ns
 from shared.analog import AnalogLines
-from shared.records import FORCE_RECORD, to_ns
+from shared.records import FORCE_RECORD, join, to_ns
 from shared.telemetry import FORCE_SAMPLES
 
 Sink = Callable[[str, int, dict], None]
@@ -46,7 +46,7 @@ class ForceDspStage:
             recs = self.core.sample_and_process(self.lines, self.adc, self.schedule[i0:i1])
             if recs.size:
                 self.sink(FORCE_SAMPLES.topic, int(recs[0]["sample_ns"]), recs)
-                self.held = recs if self.held.size == 0 else np.concatenate((self.held, recs))
+                self.held = recs if self.held.size == 0 else join([self.held, recs])
         if self.held.size == 0:
             return self.held
         n = published(self.held, t1)

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from host.forwarding import ForwarderCore, landed
-from shared.records import FORCE_FIELD, to_ns
+from shared.records import FORCE_FIELD, join, to_ns
 from shared.telemetry import FORCE_FIELD as FIELD_CH
 
 Sink = Callable[[str, int, dict], None]
@@ -29,7 +29,7 @@ class HostStage:
             writes = self.core.forward(records)
             if writes.size:
                 self.sink(FIELD_CH.topic, int(writes[0]["write_ns"]), writes)
-                self.held = writes if self.held.size == 0 else np.concatenate((self.held, writes))
+                self.held = writes if self.held.size == 0 else join([self.held, writes])
         if self.held.size == 0:
             return self.held
         n = landed(self.held, (k + 1) * self.T)

@@ -35,6 +35,14 @@ FLAG_OVER_LIMIT = 1 << 1    # force above the sensor's safety limit
 NS = 1_000_000_000
 
 
+def join(parts: list[np.ndarray]) -> np.ndarray:
+    """Records of one layout, joined in order. By bytes: np.concatenate promotes a
+    structured dtype field by field in Python (0.5 ms for 26 small parts, against 8 us)."""
+    if len(parts) == 1:
+        return parts[0]
+    return np.frombuffer(bytearray(b"".join([p.tobytes() for p in parts])), parts[0].dtype)
+
+
 def to_ns(seconds: float) -> int:
     """Seconds to whole nanoseconds (rounded)."""
     return int(round(seconds * NS))

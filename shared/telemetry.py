@@ -19,7 +19,7 @@ import numpy as np
 from numba import njit
 
 from shared.records import FORCE_FIELD as FIELD_RECORD
-from shared.records import FORCE_RECORD
+from shared.records import FORCE_RECORD, join
 
 
 @dataclass(frozen=True)
@@ -145,12 +145,7 @@ class Batcher:
     def _flush(self, topic: str) -> None:
         parts = self._parts.pop(topic)
         t0 = self._t0.pop(topic)
-        ch = BY_TOPIC[topic]
-        # joined as bytes: np.concatenate promotes structured dtypes field by field in
-        # Python (0.5 ms for 26 parts)
-        rows = parts[0] if len(parts) == 1 else np.frombuffer(
-            bytearray(b"".join([p.tobytes() for p in parts])), ch.rows)
-        self.emit(topic, t0, ch.message(rows))
+        self.emit(topic, t0, BY_TOPIC[topic].message(join(parts)))
 
     def flush(self) -> None:
         """Emit everything held (end of run)."""
