@@ -99,12 +99,12 @@ class InlineRig:
         self.dsp.receive(rows)
         field = None
         for k in range(n_ticks):
-            torque = self.servo.step(k, resolver[0], field)            # 1. servo, at t_k
-            resolver, rows = self.plant.step(k, torque["tau"].copy())  # 2. plant to t_k+1
+            torque = self.servo.step(k, resolver, field)             # 1. servo, at t_k
+            resolver, rows = self.plant.step(k, torque["tau"][0])    # 2. plant to t_k+1
             self.dsp.receive(rows)
-            records = self.dsp.step(k)                                 # 3. force DSP
-            writes = self.host.step(k, records)                        # 4. host
-            field = writes[-1] if writes.size else None
+            records = self.dsp.step(k)                               # 3. force DSP
+            writes = self.host.step(k, records)                      # 4. host
+            field = writes[-1:] if writes.size else None
             if progress is not None:
                 progress(k + 1, n_ticks)
         self.servo.flush()

@@ -27,7 +27,7 @@ def main(spec: RunSpec) -> None:
         writes = field.read()
         if resolver.lost or field.lost or row.size != 1 or int(row["k"][0]) != k:
             raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
-        torque = stage.step(k, row[0], writes[-1] if writes.size else None)
+        torque = stage.step(k, row, writes[-1:] if writes.size else None)
         motor.torque.write(torque)
         peer.publish(k + 1, "plant", "force_dsp")
     stage.flush()

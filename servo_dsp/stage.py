@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
 from servo_dsp.supervisor import LAW_NAMES
@@ -14,6 +15,25 @@ from shared.records import FORCE_FIELD, TORQUE, to_ns
 from shared.telemetry import SERVO_EVENTS, SERVO_TICK, tick_rows
 
 Sink = Callable[[str, int, dict], None]
+
+
+@njit(cache=True)
+def _inputs(resolver: np.ndarray, field: np.ndarray) -> tuple:
+    """(q, qd, force, force sample_ns, window) out of a RESOLVER row and a FORCE_FIELD row
+    (numpy's record field access costs about a microsecond each)."""
+    r, f = resolver[0], field[0]
+    q, qd, force = np.empty(2), np.empty(2), np.empty(3)
+    for j in range(2):
+        q[j], qd[j] = r.q[j], r.qd[j]
+    for j in range(3):
+        force[j] = f.force[j]
+    return q, qd, force, f.sample_ns, f.window
+
+
+@njit(cache=True)
+def _torque(k: int, out_ns: int, tau: np.ndarray, row: np.ndarray) -> None:
+    row[0].k, row[0].out_ns = k, out_ns
+    row[0].tau[0], row[0].tau[1] = tau[0], tau[1]
 
 
 class ServoStage:
@@ -25,26 +45,25 @@ class ServoStage:
         self.batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
         self.n = table["phase"].size
         self.last_law = -1
-        self.field = np.zeros(1, FORCE_FIELD)[0]
+        self.field = np.zeros(1, FORCE_FIELD)
         self.field["sample_ns"] = -1
         self.period_ns = to_ns(cfg["servo"]["period_s"])
+        self._f_nd = table["contact_force"].tolist()
 
     def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None) -> np.ndarray:
-        """Tick k with the resolver row of k and the newest field write landed by t_k
-        (None: the register has not changed). Returns the TORQUE row."""
+        """Tick k with the resolver reading of k (a RESOLVER row, shape (1,)) and the newest
+        field write landed by t_k (a FORCE_FIELD row, shape (1,); None: the register has
+        not changed). Returns the TORQUE row, shape (1,)."""
         if field is not None:
             self.field = field
-        f = self.field
-        tau, tel = self.core.tick(TickInput(k, resolver["q"].copy(), resolver["qd"].copy(),
-                                            f["force"].copy(), int(f["sample_ns"]),
-                                            int(f["window"])))
+        tau, tel = self.core.tick(TickInput(k, *_inputs(resolver, self.field)))
         t_k = k * self.period_ns
         q, qd, q_d, qd_d, ev, tau_, beta = (tel["q"], tel["qd"], tel["q_d"], tel["qd_d"],
                                             tel["ev"], tel["tau"], tel["beta_hat"])
         self.ticks.append((
             tel["k"], t_k, tel["out_ns"], tel["law"], tel["phase"], tel["cycle"], q[0], q[1],
             qd[0], qd[1], q_d[0], q_d[1], qd_d[0], qd_d[1], ev[0], ev[1], tau_[0], tau_[1],
-            tel["f_n"], tel["f_t"], float(self.table["contact_force"][min(k, self.n - 1)]),
+            tel["f_n"], tel["f_t"], self._f_nd[min(k, self.n - 1)],
             tel["sample_ns"], tel["window"], beta[0], beta[1], beta[2], tel["xi_hat"],
             tel["e_vfn"], tel["fault"]))
         if tel["law"] != self.last_law:
@@ -56,8 +75,8 @@ class ServoStage:
             self.last_law = tel["law"]
         if (k + 1) % self.batch_every == 0 or k + 1 == self.n:
             self.flush()
-        row = np.zeros(1, TORQUE)[0]
-        row["k"], row["out_ns"], row["tau"] = k, tel["out_ns"], tau
+        row = np.empty(1, TORQUE)
+        _torque(k, tel["out_ns"], tau, row)
         return row
 
     def flush(self) -> None:
