@@ -24,9 +24,12 @@ RECORD_WIDTH = 10
 
 
 @njit(cache=True)
-def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
-         arm: ArmParams, cp: ContactParams, surf: Surface,
-         bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
+           arm: ArmParams, cp: ContactParams, surf: Surface,
+           bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+    """Everything at one state: (qdd1, qdd2, fx, fy, f_n, f_t, pen, J11, J12, J21, J22, x,
+    y, cos q2). The end of one step is the start of the next: one evaluation gives the
+    step's record, the next step's first RK4 stage and its substep count."""
     # The arm's terms written out with shared trigonometry (this is the inner loop);
     # shared.arm holds the same formulas term by term and the tests compare them.
     s1, c1 = math.sin(q1), math.cos(q1)
@@ -40,20 +43,30 @@ def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
     j21, j22 = arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12
     x, y = arm.l1 * c1 + arm.l2 * c12, arm.l1 * s1 + arm.l2 * s12
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
-    fx, fy, _, _, _ = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
+    fx, fy, fn, ft, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
     f1, f2 = friction_terms(qd1, qd2, arm)
     # M qdd = tau + friction + J^T F - C qd, with C = [[-qd2 h, -(qd1+qd2) h], [qd1 h, 0]]
     r1 = tau1 + f1 + j11 * fx + j21 * fy + hs * (qd2 * qd1 + (qd1 + qd2) * qd2)
     r2 = tau2 + f2 + j12 * fx + j22 * fy - hs * qd1 * qd1
     det = m11 * m22 - m12 * m12
-    return qd1, qd2, (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    return ((m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, fx, fy, fn, ft, pen,
+            j11, j12, j21, j22, x, y, c2)
 
 
 @njit(cache=True)
-def _rk4(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
-         h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
+def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
+         arm: ArmParams, cp: ContactParams, surf: Surface,
          bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
-    a1, a2, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
+    p = _point(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
+    return qd1, qd2, p[0], p[1]
+
+
+@njit(cache=True)
+def _rk4(q1: float, q2: float, qd1: float, qd2: float, a3: float, a4: float, tau1: float,
+         tau2: float, t: float, h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
+         bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+    """One RK4 step from (q, qd) at t, given the accelerations (a3, a4) there."""
+    a1, a2 = qd1, qd2
     b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
                           qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
                           arm, cp, surf, bpos, bh, bw)
@@ -69,20 +82,19 @@ def _rk4(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
 
 
 @njit(cache=True)
-def _substeps(q1: float, q2: float, qd1: float, qd2: float, pen: float, h: float,
-              arm: ArmParams, cp: ContactParams, surf: Surface) -> int:
+def _substeps(j11: float, j12: float, j21: float, j22: float, x: float, y: float, c2: float,
+              qd1: float, qd2: float, pen: float, h: float, arm: ArmParams,
+              cp: ContactParams, surf: Surface) -> int:
     """How many RK4 substeps the contact's local stiffness needs for a step starting at
-    state (q, qd) with penetration pen."""
-    j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
+    a state with Jacobian J, tip (x, y), cos q2 (all from _point), velocity qd and
+    penetration pen."""
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
     speed = math.hypot(vx, vy)
     if pen + h * speed <= 0.0:
         return 1
-    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
     d = max(pen, 0.0) + h * speed  # the deepest the tip can be by the end of the step
     # the tip's effective mass along the normal here, 1 / (n^T J M^-1 J^T n)
     _, nx, ny, _, _, _ = surface_frame(x, y, surf)
-    c2 = math.cos(q2)
     m11, m12, m22 = arm.p1 + 2.0 * arm.p3 * c2, arm.p2 + arm.p3 * c2, arm.p2
     det = m11 * m22 - m12 * m12
     v1, v2 = j11 * nx + j21 * ny, j12 * nx + j22 * ny  # J^T n
@@ -116,29 +128,34 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
     servo's new output lands mid-chunk), updating state in place and writing one record
     per step, taken at the step's end. Times are whole steps, so they never drift."""
     q1, q2, qd1, qd2 = state[0], state[1], state[2], state[3]
+    tau1, tau2 = (tau_a[0], tau_a[1]) if n_a > 0 else (tau_b[0], tau_b[1])
+    p = _point(q1, q2, qd1, qd2, tau1, tau2, step0 * h, arm, cp, surf, bpos, bh, bw)
     for k in range(out.shape[0]):
         t = (step0 + k) * h
-        if k < n_a:
-            tau1, tau2 = tau_a[0], tau_a[1]
-        else:
-            tau1, tau2 = tau_b[0], tau_b[1]
         # Deep, fast penetration makes the contact (spring and Hunt-Crossley damping)
         # stiffer than one step can follow: split the step so h_sub * (omega + b/m_n) <= 1
         # with m_n the tip's effective mass along the normal, well inside RK4's stability
         # region. In ordinary contact this is one substep: the fixed step's results.
-        if k == 0:
-            x, y = tip_terms(q1, q2, arm.l1, arm.l2)
-            j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
-            pen = contact_force(x, y, j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2, t, surf,
-                                cp, bpos, bh, bw)[4]
-        else:
-            pen = out[k - 1, PEN]  # the previous step's record is this step's start
-        n_sub = _substeps(q1, q2, qd1, qd2, pen, h, arm, cp, surf)
+        n_sub = _substeps(p[7], p[8], p[9], p[10], p[11], p[12], p[13], qd1, qd2, p[6], h,
+                          arm, cp, surf)
         hs = h / n_sub
         for j in range(n_sub):
             ts = t + j * hs
-            q1, q2, qd1, qd2 = _rk4(q1, q2, qd1, qd2, tau1, tau2, ts, hs, arm, cp, surf,
+            if j == 0:
+                a3, a4 = p[0], p[1]  # the step's start, evaluated at the last one's end
+            else:
+                _, _, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, ts, arm, cp, surf,
                                     bpos, bh, bw)
-        write_record(q1, q2, qd1, qd2, (step0 + k + 1) * h, arm, cp, surf, bpos, bh, bw,
-                     out[k])
+            q1, q2, qd1, qd2 = _rk4(q1, q2, qd1, qd2, a3, a4, tau1, tau2, ts, hs, arm, cp,
+                                    surf, bpos, bh, bw)
+        # the next step's torque: its start is evaluated now, with this step's record
+        if k + 1 < n_a:
+            tau1, tau2 = tau_a[0], tau_a[1]
+        else:
+            tau1, tau2 = tau_b[0], tau_b[1]
+        t_end = (step0 + k + 1) * h
+        p = _point(q1, q2, qd1, qd2, tau1, tau2, t_end, arm, cp, surf, bpos, bh, bw)
+        row = out[k]
+        row[0], row[1], row[2], row[3], row[4] = t_end, q1, q2, qd1, qd2
+        row[5], row[6], row[7], row[8], row[9] = p[2], p[3], p[4], p[5], p[6]
     state[0], state[1], state[2], state[3] = q1, q2, qd1, qd2
