@@ -10,10 +10,10 @@ from collections.abc import Callable
 import numpy as np
 
 from force_dsp.adc import Adc
-from force_dsp.core import ForceDspCore, sample_times_ns
+from force_dsp.core import ForceDspCore, published, sample_times_ns
 from shared.analog import AnalogLines
-from shared.records import FORCE_RECORD, to_ns
-from shared.telemetry import FORCE_SAMPLES, force_records_message
+from shared.records import FORCE_RECORD, join, to_ns
+from shared.telemetry import FORCE_SAMPLES
 
 Sink = Callable[[str, int, dict], None]
 
@@ -29,6 +29,8 @@ class ForceDspStage:
         keep = max(4, int(round(max(2 * cfg["servo"]["period_s"], history_s) / h)) + 2)
         self.lines = AnalogLines(h, keep)
         self.schedule = sample_times_ns(cfg, 0, n_ticks * self.T)
+        # where each tick's sampling instants start in the schedule (tick k: [b_k, b_k+1))
+        self._bounds = np.searchsorted(self.schedule, np.arange(n_ticks + 1) * self.T).tolist()
         self.held = np.zeros(0, FORCE_RECORD)
         self.sink = sink
 
@@ -39,30 +41,29 @@ class ForceDspStage:
 
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""
-        t0, t1 = k * self.T, (k + 1) * self.T
-        i0, i1 = np.searchsorted(self.schedule, (t0, t1))
-        times = self.schedule[i0:i1]
-        if times.size:
-            recs = self.sample(times)
+        t1 = (k + 1) * self.T
+        b = self._bounds
+        i0, i1 = (b[k], b[k + 1]) if k + 1 < len(b) else (self.schedule.size,) * 2
+        if i1 > i0:
+            recs = self.sample(self.schedule[i0:i1])
             if recs.size:
-                self.held = recs if self.held.size == 0 else np.concatenate((self.held, recs))
-        n = int(np.searchsorted(self.held["publish_ns"], t1, "right")) if self.held.size else 0
+                self.held = recs if self.held.size == 0 else join([self.held, recs])
+        if self.held.size == 0:
+            return self.held
+        n = published(self.held, t1)
         out, self.held = self.held[:n], self.held[n:]
         return out
 
     def sample(self, times: np.ndarray, clock: Callable[[], int] | None = None) -> np.ndarray:
         """Sample the lines at times (ns, in order) and process them: the records they
-        complete. With a clock (the wall clock's: it waits out the modelled processing time
-        and reads rig time), they carry the measured time they are published instead of
-        the modelled one."""
-        rows = self.lines.sample(times * 1e-9)
-        counts, sat = self.adc.convert_many(rows[:, :6])
-        recs = self.core.process(times, counts, sat, rows[:, 6])
+        complete, logged. With a clock (the wall clock's: it waits out the modelled
+        processing time and reads rig time), they carry the measured time they are
+        published instead of the modelled one."""
+        recs = self.core.sample_and_process(self.lines, self.adc, times)
         if recs.size:
             if clock is not None:
                 recs["publish_ns"] = clock()
-            self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]),
-                      force_records_message(recs))
+            self.sink(FORCE_SAMPLES.topic, int(recs[0]["sample_ns"]), recs)
         return recs
 
     def covers(self, t_ns: int) -> bool:

@@ -9,10 +9,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from host.forwarding import ForwarderCore
-from shared.records import FORCE_FIELD, to_ns
+from host.forwarding import ForwarderCore, landed
+from shared.records import FORCE_FIELD, join, to_ns
 from shared.telemetry import FORCE_FIELD as FIELD_CH
-from shared.telemetry import force_field_message
 
 Sink = Callable[[str, int, dict], None]
 
@@ -29,9 +28,10 @@ class HostStage:
         if records.size:
             writes = self.forward(records)
             if writes.size:
-                self.held = writes if self.held.size == 0 else np.concatenate((self.held, writes))
-        t1 = (k + 1) * self.T
-        n = int(np.searchsorted(self.held["write_ns"], t1, "right")) if self.held.size else 0
+                self.held = writes if self.held.size == 0 else join([self.held, writes])
+        if self.held.size == 0:
+            return self.held
+        n = landed(self.held, (k + 1) * self.T)
         out, self.held = self.held[:n], self.held[n:]
         return out
 
@@ -44,5 +44,5 @@ class HostStage:
         if writes.size:
             if clock is not None:
                 writes["write_ns"] = clock()
-            self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), force_field_message(writes))
+            self.sink(FIELD_CH.topic, int(writes[0]["write_ns"]), writes)
         return writes

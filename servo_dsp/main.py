@@ -43,7 +43,7 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage) -> None:
         writes = field.read()
         if resolver.lost or field.lost or row.size != 1 or int(row["k"][0]) != k:
             raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
-        torque = stage.step(k, row[0], writes[-1] if writes.size else None)
+        torque = stage.step(k, row, writes[-1:] if writes.size else None)
         motor.torque.write(torque)
         peer.publish(k + 1, "plant", "force_dsp")
         peer.beat()
@@ -61,11 +61,11 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, start: int) -> dict:
         pacer.sleep_until(k * T, record=False)
         rows = resolver.read()  # the registers as they are now
         if rows.size:
-            row = rows[-1]
+            row = rows[-1:]
         if row is None:
             raise RuntimeError("servo_dsp: no resolver reading at the first tick")
         writes = field.read()
-        torque = stage.step(k, row, writes[-1] if writes.size else None,
+        torque = stage.step(k, row, writes[-1:] if writes.size else None,
                             clock=lambda k=k: pacer.due(k * T + dt))
         motor.torque.write(torque)  # sync: the ring's head moves after the slot is whole
         pacer.finished((k + 1) * T)
