@@ -2,8 +2,8 @@
 part has exactly one writer; watermarks are tick counts ("all my output for ticks below w
 is written").
 
-clock    the watermarks and heartbeats of the four processors, the table size, the
-         start instant (the handshake's go), the abort flag
+clock    the watermarks, heartbeats and asleep flags of the four processors, the table
+         size, the start instant (the handshake's go), the abort flag
 motor    torque commands (servo -> plant), resolver readings (plant -> servo)
 analog   the sensor's analog lines, one row per plant step (plant -> force DSP)
 force    force records (force DSP -> host)
@@ -37,6 +37,7 @@ def layouts(table_rows: int) -> dict[str, tuple]:
     return {
         "clock": tuple(RegisterSpec(f"wm_{p}", I64) for p in PROCESSORS)
         + tuple(RegisterSpec(f"hb_{p}", I64) for p in PROCESSORS)
+        + tuple(RegisterSpec(f"asleep_{p}", I64) for p in PROCESSORS)
         + (RegisterSpec("table_rows", I64), RegisterSpec("start_ns", I64),
            RegisterSpec("abort", I64)),
         "motor": (RingSpec("torque", TORQUE, 64), RingSpec("resolver", RESOLVER, 64)),

@@ -5,6 +5,8 @@ sink, the start-up handshake, its heartbeat, and waiting on a watermark with a t
 from __future__ import annotations
 
 import gc
+import os
+import signal
 import time
 from dataclasses import dataclass, field
 
@@ -17,6 +19,8 @@ from shared.pacing import Pacer, tighten_timer_slack
 from shared.telemetry import Batcher
 
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
+# The order in which a tick's work passes from processor to processor (virtual clock).
+CHAIN = ("plant", "force_dsp", "host", "servo_dsp")
 
 
 def peak_rss_mib() -> float:
@@ -67,6 +71,9 @@ class Peer:
     """One process's view of the boards."""
 
     def __init__(self, spec: RunSpec, me: str) -> None:
+        # Ctrl-C reaches the whole process group; the launcher alone acts on it and
+        # stops the processors through the abort flag, so the log is finished in order
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         self.spec = spec
         self.me = me
         lay = layouts(spec.table_rows)
@@ -82,6 +89,8 @@ class Peer:
         self.sink = Batcher(emit, int(0.1e9))
         self._box = box
         self._hb = getattr(self.clock, f"hb_{me}")
+        self._asleep = {p: getattr(self.clock, f"asleep_{p}") for p in spec.bells
+                        if p != "recorder"}
         self.beats = 0
         self.wall = spec.cfg["run"]["clock"] == "wall"
 
@@ -91,6 +100,8 @@ class Peer:
         ready. Returns it (CLOCK_MONOTONIC ns; rig time 0 under the wall clock)."""
         if self.wall:
             tighten_timer_slack()
+        else:
+            self._pin_for_the_chain()
         # Everything built so far lives to the end: keep the cyclic collector from walking
         # it again (a full collection of numpy + numba's objects pauses for milliseconds).
         gc.collect()
@@ -108,6 +119,18 @@ class Peer:
             self.bell.wait(0.01)
         return int(start.read()[0])
 
+    def _pin_for_the_chain(self) -> None:
+        """Virtual clock: put the chain plant -> force DSP -> host -> servo on alternate
+        cores, so the processor polling for its producer's output always polls on the
+        core its producer does not use. Left to itself the scheduler sometimes puts the
+        two on one core, and then each hand-off waits for a time slice to end."""
+        try:
+            cpus = sorted(os.sched_getaffinity(0))
+            if len(cpus) >= 2:
+                os.sched_setaffinity(0, {cpus[CHAIN.index(self.me) % 2]})
+        except (AttributeError, OSError, ValueError):
+            pass  # no affinity control here: the scheduler decides
+
     def beat(self) -> None:
         """One more heartbeat: the launcher's watchdog sees the counter advance."""
         self.beats += 1
@@ -123,11 +146,18 @@ class Peer:
         return int(getattr(self.clock, f"wm_{who}").read()[0])
 
     def publish(self, value: int, *wake: str) -> None:
-        """Advance my watermark, then ring the processes that may now run (my consumers)
-        or that should start watching (the next in the chain after them)."""
+        """Advance my watermark, then ring those of the processes that may now run (my
+        consumers) or that should start watching (the next in the chain after them) which
+        are asleep on their doorbells. Ringing one that is awake would cost a system
+        call here and a spurious wake-up there; waking one costs this process its core
+        for a moment (the kernel runs the woken one), so only sleepers are rung."""
         getattr(self.clock, f"wm_{self.me}").write(np.int64(value))  # sync: output is whole
         for w in wake:
-            self.spec.bells[w].ring()
+            # sync: read after the watermark store; a waiter that raised its flag too late
+            # for this look sees the new watermark in its own last look (x86 may reorder
+            # those two; then the wait's 1 ms timeout is the ring)
+            if int(self._asleep[w].read()[0]):
+                self.spec.bells[w].ring()
 
     def wait(self, who: str, above: int, producer_busy=None) -> None:  # noqa: ANN001
         """Until who's watermark exceeds `above` (or the launcher aborts).
@@ -137,15 +167,29 @@ class Peer:
         and see its output within microseconds; otherwise I sleep on my doorbell, which
         its predecessor rings when it hands over."""
         wm = getattr(self.clock, f"wm_{who}")
+        if int(wm.read()[0]) > above:
+            return
         abort = self.clock.abort
+        mine = self._asleep[self.me]
         deadline = time.monotonic() + WAIT_S
+        polls = 0
         while int(wm.read()[0]) <= above:
+            polls += 1
+            if polls % 64 == 0:
+                if int(abort.read()[0]) != 0:
+                    raise SystemExit(3)
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} "
+                                       f"in {WAIT_S} s")
+            if producer_busy is not None and producer_busy():
+                os.sched_yield()  # should the scheduler still share my core with it
+                continue
+            mine.write(np.int64(1))  # sync: say I sleep, then take a last look
+            if int(wm.read()[0]) <= above:
+                self.bell.wait(0.001)
+            mine.write(np.int64(0))
             if int(abort.read()[0]) != 0:
                 raise SystemExit(3)
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} in {WAIT_S} s")
-            if producer_busy is None or not producer_busy():
-                self.bell.wait(0.001)
 
     def finish(self, timing: dict | None = None) -> None:
         """Flush my telemetry and hand the recorder my last word: peak memory and, under

@@ -128,3 +128,30 @@ def test_a_hung_processor_is_named_by_the_watchdog_and_nothing_leaks(tmp_path):
 def test_pss_of_a_live_process_is_read_and_of_a_missing_one_is_none():
     assert pss_mib() > 0
     assert pss_mib(2**22 + 12345) is None
+
+
+def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(tmp_path):
+    import subprocess
+    import sys
+
+    from shared.recorder import read_channels
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "host.cli", "run", "--clock", "wall", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not glob.glob(f"/dev/shm/rig{proc.pid}_*") and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(1.5)  # into the run
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert not glob.glob(f"/dev/shm/rig{proc.pid}_*")
+    msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
+    assert msgs["/servo/tick"]
