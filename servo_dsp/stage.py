@@ -18,16 +18,16 @@ Sink = Callable[[str, int, dict], None]
 
 
 @njit(cache=True)
-def _inputs(resolver: np.ndarray, field: np.ndarray) -> tuple:
-    """(q, qd, force, force sample_ns, window) out of a RESOLVER row and a FORCE_FIELD row
-    (numpy's record field access costs about a microsecond each)."""
+def _read(resolver: np.ndarray, field: np.ndarray, v: np.ndarray) -> tuple:
+    """q, qd and the force out of a RESOLVER row and a FORCE_FIELD row into v (7,);
+    returns (the force's sample_ns, window). Compiled, and scalars out: numpy's record
+    field access and numba's boxing of a returned array each cost about a microsecond."""
     r, f = resolver[0], field[0]
-    q, qd, force = np.empty(2), np.empty(2), np.empty(3)
     for j in range(2):
-        q[j], qd[j] = r.q[j], r.qd[j]
+        v[j], v[2 + j] = r.q[j], r.qd[j]
     for j in range(3):
-        force[j] = f.force[j]
-    return q, qd, force, f.sample_ns, f.window
+        v[4 + j] = f.force[j]
+    return f.sample_ns, f.window
 
 
 @njit(cache=True)
@@ -56,7 +56,9 @@ class ServoStage:
         not changed). Returns the TORQUE row, shape (1,)."""
         if field is not None:
             self.field = field
-        tau, tel = self.core.tick(TickInput(k, *_inputs(resolver, self.field)))
+        v = np.empty(7)
+        sample_ns, window = _read(resolver, self.field, v)
+        tau, tel = self.core.tick(TickInput(k, v[0:2], v[2:4], v[4:7], sample_ns, window))
         t_k = k * self.period_ns
         q, qd, q_d, qd_d, ev, tau_, beta = (tel["q"], tel["qd"], tel["q_d"], tel["qd_d"],
                                             tel["ev"], tel["tau"], tel["beta_hat"])
