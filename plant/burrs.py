@@ -9,7 +9,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def burr_offset(arc: float, positions: np.ndarray, heights: np.ndarray, width: float) -> float:
     """How far the burrs stand out of the nominal surface at arc coordinate arc."""
     h = 0.0

@@ -56,7 +56,7 @@ def contact_params(cfg: dict, tangential: float | None = None) -> ContactParams:
     )
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def contact_force(
     x: float, y: float, vx: float, vy: float, t: float,
     surf: Surface, cp: ContactParams,

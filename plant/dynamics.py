@@ -5,6 +5,10 @@ h * omega < 2.78 on an oscillator; docs/plant.md shows the default step gives we
 20 steps per period of the stiffest contact the workspace can produce, and RK4's
 fourth-order error keeps a free arm's energy to 1e-4 over seconds, which semi-implicit
 Euler (first order on this non-separable Hamiltonian) does not at this step.
+
+The inner-loop functions are inlined by numba itself (inline="always"): a call that
+passes arrays (the burrs) costs an atomic reference-count increment and decrement each
+way, which LLVM cannot remove; that was some 2000 atomics a servo tick.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ T, Q1, Q2, QD1, QD2, FX, FY, FN, FT, PEN = range(10)
 RECORD_WIDTH = 10
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
            arm: ArmParams, cp: ContactParams, surf: Surface,
            bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
@@ -53,7 +57,7 @@ def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: floa
             j11, j12, j21, j22, x, y, c2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
          arm: ArmParams, cp: ContactParams, surf: Surface,
          bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
@@ -61,7 +65,7 @@ def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float,
     return qd1, qd2, p[0], p[1]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rk4(q1: float, q2: float, qd1: float, qd2: float, a3: float, a4: float, tau1: float,
          tau2: float, t: float, h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
          bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:

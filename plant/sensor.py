@@ -74,7 +74,7 @@ def temperature(t: float, sp: SensorParams) -> float:
     return sp.ambient + sp.warmup_rise * (1.0 - math.exp(-t / sp.warmup_tau))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sensor_wrench(t: float, theta: float, fx: float, fy: float, sp: SensorParams,
                   out: np.ndarray) -> None:
     """The wrench (Fx, Fy, Fz, Mx, My, Mz) on the sensor, in its frame, which turns with

@@ -26,9 +26,9 @@ def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
             k, a = last_step - 1, 1.0
         else:
             a = x - k
-        r0, r1 = ring[k % n], ring[(k + 1) % n]
+        k0, k1 = k % n, (k + 1) % n  # (element access: a row view costs two atomics)
         for c in range(ring.shape[1]):
-            out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
+            out[i, c] = (1.0 - a) * ring[k0, c] + a * ring[k1, c]
 
 
 @njit(cache=True)
@@ -39,7 +39,9 @@ def append_rows(ring: np.ndarray, pos: np.ndarray, step0: int, rows: np.ndarray)
         pos[0] = step0
     n, keep = rows.shape[0], ring.shape[0]
     for i in range(max(0, n - keep), n):
-        ring[(step0 + i) % keep] = rows[i]
+        j = (step0 + i) % keep
+        for c in range(rows.shape[1]):
+            ring[j, c] = rows[i, c]
     pos[1] = step0 + n
 
 
