@@ -20,11 +20,13 @@ from numba import njit
 
 from plant.contact import ContactParams, contact_force
 from shared.arm import ArmParams, friction_terms, jacobian_terms, tip_terms
+from shared.records import PLANT_STEP
 from shared.surface import Surface, surface_frame
 
-# Columns of one integrated step's record.
+# Columns of one integrated step's record (the fields of shared.records.PLANT_STEP).
 T, Q1, Q2, QD1, QD2, FX, FY, FN, FT, PEN = range(10)
 RECORD_WIDTH = 10
+assert PLANT_STEP.names == ("t", "q1", "q2", "qd1", "qd2", "fx", "fy", "f_n", "f_t", "pen")
 
 
 @njit(cache=True, inline="always")

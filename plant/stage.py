@@ -11,8 +11,8 @@ import numpy as np
 
 from plant.core import Plant
 from plant.resolver import reading
-from shared.records import RESOLVER, to_ns
-from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH, plant_truth_rows
+from shared.records import PLANT_STEP, RESOLVER, to_ns
+from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH
 
 Sink = Callable[[str, int, dict], None]
 
@@ -25,6 +25,7 @@ class PlantStage:
         dt = to_ns(cfg["servo"]["compute_time_s"])
         h = to_ns(self.plant.h)
         self.steps, self.before = T // h, dt // h
+        self.tick_ns = self.steps * h
         self.vel_lsb = cfg["servo"]["velocity_lsb_rad_s"]
         self.tau_prev = np.zeros(2)
         self._touch = self._loss = 0
@@ -49,12 +50,12 @@ class PlantStage:
         p = self.plant
         recs = p.advance(self.tau_prev, self.steps, tau, self.before)
         self.tau_prev = tau
-        t_k = k * self.steps * to_ns(p.h)
-        self.sink(PLANT_TRUTH.topic, t_k, plant_truth_rows(recs))
+        self.sink(PLANT_TRUTH.topic, k * self.tick_ns, np.frombuffer(recs, PLANT_STEP))
         mon = p.monitor
-        for t_ev in mon.touches[self._touch:]:
-            self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "touch"})
-        for t_ev in mon.losses[self._loss:]:
-            self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "loss"})
-        self._touch, self._loss = len(mon.touches), len(mon.losses)
+        if len(mon.touches) > self._touch or len(mon.losses) > self._loss:
+            for t_ev in mon.touches[self._touch:]:
+                self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "touch"})
+            for t_ev in mon.losses[self._loss:]:
+                self.sink(PLANT_EVENTS.topic, to_ns(t_ev), {"t_ns": to_ns(t_ev), "kind": "loss"})
+            self._touch, self._loss = len(mon.touches), len(mon.losses)
         return self.resolver(k + 1), self.analog()

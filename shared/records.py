@@ -61,6 +61,11 @@ TORQUE = np.dtype([
     ("tau", np.float64, 2),
 ])
 
+# Plant -> telemetry (its true state): one integrated step, the columns of the plant's step
+# records (plant.dynamics), so a chunk of records is viewed as these rows without a copy.
+PLANT_STEP = np.dtype([(name, np.float64) for name in (
+    "t", "q1", "q2", "qd1", "qd2", "fx", "fy", "f_n", "f_t", "pen")])
+
 # Plant -> force DSP (the sensor's analog lines): one row per plant step.
 ANALOG = np.dtype([
     ("step", np.int64),

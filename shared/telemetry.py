@@ -13,13 +13,13 @@ float64."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from shared.records import FORCE_FIELD as FIELD_RECORD
-from shared.records import FORCE_RECORD, join
+from shared.records import FORCE_RECORD, PLANT_STEP, join
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,7 @@ class Channel:
     rows: np.dtype | None = None  # batched: the layout of the rows a processor sends
     # batched: message field -> (row field, column of a vector field or None), if not 1:1
     columns: dict[str, tuple[str, int | None]] | None = None
+    convert: Callable[[np.ndarray], dict] | None = None  # batched: rows -> message, if not
 
     def schema(self) -> dict:
         def prop(kind: str) -> dict:
@@ -44,6 +45,8 @@ class Channel:
 
     def message(self, rows: np.ndarray) -> dict:
         """A batched channel's message from its rows: one contiguous array per field."""
+        if self.convert is not None:
+            return self.convert(rows)
         cols = self.columns or {name: (name, None) for name in self.fields}
         return {name: np.ascontiguousarray(rows[f] if i is None else rows[f][:, i])
                 for name, (f, i) in cols.items()}
@@ -51,12 +54,17 @@ class Channel:
 
 _I, _N, _S = "integer", "number", "string"
 
-_TRUTH_FIELDS = {"t_ns": _I, "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "f_n": _N, "f_t": _N,
-                 "pen": _N}
-PLANT_TRUTH = Channel("/plant/truth", "True plant state at every integration step",
-                      _TRUTH_FIELDS, batched=True, rows=np.dtype(
-                          [(n, np.int64 if k == _I else np.float32)
-                           for n, k in _TRUTH_FIELDS.items()]))
+def _truth_message(rows: np.ndarray) -> dict:
+    """The plant's step records (PLANT_STEP) as the truth stream logs them."""
+    msg = {"t_ns": np.rint(rows["t"] * 1e9).astype(np.int64)}
+    for name in ("q1", "q2", "qd1", "qd2", "f_n", "f_t", "pen"):
+        msg[name] = rows[name].astype(np.float32)
+    return msg
+
+
+PLANT_TRUTH = Channel("/plant/truth", "True plant state at every integration step", {
+    "t_ns": _I, "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "f_n": _N, "f_t": _N, "pen": _N,
+}, batched=True, rows=PLANT_STEP, convert=_truth_message)
 PLANT_EVENTS = Channel("/plant/events", "True contact events: touch (penetration > 0) and "
                        "loss (tip left by more than the loss gap)",
                        {"t_ns": _I, "kind": _S}, batched=False)
@@ -91,24 +99,6 @@ SERVO_EVENTS = Channel("/servo/events", "Law switches, impacts and faults", {
 
 CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, SERVO_EVENTS)
 BY_TOPIC = {c.topic: c for c in CHANNELS}
-
-
-@njit(cache=True)
-def _truth_rows(records: np.ndarray, rows: np.ndarray) -> None:
-    for k in range(records.shape[0]):
-        r = rows[k]
-        r.t_ns = np.int64(np.rint(records[k, 0] * 1e9))
-        r.q1, r.q2 = np.float32(records[k, 1]), np.float32(records[k, 2])
-        r.qd1, r.qd2 = np.float32(records[k, 3]), np.float32(records[k, 4])
-        r.f_n, r.f_t = np.float32(records[k, 7]), np.float32(records[k, 8])
-        r.pen = np.float32(records[k, 9])
-
-
-def plant_truth_rows(records: np.ndarray) -> np.ndarray:
-    """/plant/truth rows from plant step records (columns of plant.dynamics)."""
-    rows = np.empty(records.shape[0], PLANT_TRUTH.rows)
-    _truth_rows(records, rows)
-    return rows
 
 
 def tick_rows(ticks: list[tuple]) -> np.ndarray:
