@@ -34,8 +34,7 @@ class ForceDspStage:
 
     def receive(self, rows: np.ndarray) -> None:
         """Analog-line rows from the plant (in step order)."""
-        if rows.size:
-            self.lines.append(int(rows["step"][0]), rows["v"])
+        self.lines.append_lines(rows)
 
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""
@@ -45,7 +44,7 @@ class ForceDspStage:
         if i1 > i0:
             recs = self.core.sample_and_process(self.lines, self.adc, self.schedule[i0:i1])
             if recs.size:
-                self.sink(FORCE_SAMPLES.topic, int(recs[0]["sample_ns"]), recs)
+                self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]), recs)
                 self.held = recs if self.held.size == 0 else join([self.held, recs])
         if self.held.size == 0:
             return self.held

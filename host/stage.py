@@ -28,7 +28,7 @@ class HostStage:
         if records.size:
             writes = self.core.forward(records)
             if writes.size:
-                self.sink(FIELD_CH.topic, int(writes[0]["write_ns"]), writes)
+                self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), writes)
                 self.held = writes if self.held.size == 0 else join([self.held, writes])
         if self.held.size == 0:
             return self.held

@@ -45,6 +45,20 @@ def append_rows(ring: np.ndarray, pos: np.ndarray, step0: int, rows: np.ndarray)
     pos[1] = step0 + n
 
 
+@njit(cache=True)
+def append_records(ring: np.ndarray, pos: np.ndarray, rows: np.ndarray) -> None:
+    """append_rows for ANALOG records (step, v), in step order, as the plant sends them."""
+    if pos[0] < 0:
+        pos[0] = rows[0].step
+    n, keep = rows.shape[0], ring.shape[0]
+    step0 = rows[0].step
+    for i in range(max(0, n - keep), n):
+        j = (step0 + i) % keep
+        for c in range(ring.shape[1]):
+            ring[j, c] = rows[i].v[c]
+    pos[1] = step0 + n
+
+
 class AnalogLines:
     """The last `keep` steps of the analog lines."""
 
@@ -64,6 +78,11 @@ class AnalogLines:
     def append(self, step0: int, rows: np.ndarray) -> None:
         """Rows (n, 7) for steps step0, step0 + 1, ..."""
         append_rows(self.ring, self.pos, step0, rows)
+
+    def append_lines(self, rows: np.ndarray) -> None:
+        """ANALOG records (shared.records) for consecutive steps."""
+        if rows.size:
+            append_records(self.ring, self.pos, rows)
 
     def span(self) -> tuple[float, float]:
         """The time span sample() can answer for."""
