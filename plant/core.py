@@ -38,7 +38,7 @@ def unpack_constants(fp: np.ndarray, seed: int) -> tuple:
     return arm, cp, surf, sp, fp[39], fp[40], fp[41]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
            tau_b: np.ndarray, n_a: int, step0: int, burr_pos: np.ndarray, burr_h: np.ndarray,
            gauge_of_wrench: np.ndarray, bias: np.ndarray, drift: np.ndarray, lp: np.ndarray,
@@ -48,7 +48,8 @@ def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
     """One chunk of plant steps in one call: saturate the commands, integrate (records
     into out), fold the records into the contact monitor and the sensor front end (analog
     lines into lines_v, lines_step and the ring). Returns (saturated steps, touches,
-    losses)."""
+    losses). It releases the GIL (the longest kernel of a tick): under the inline clock
+    the recorder's writer thread compresses and writes meanwhile, not all at close."""
     arm, cp, surf, sp, h, burr_w, gap = unpack_constants(fp, seed)
     n = out.shape[0]
     sat = 0
