@@ -36,8 +36,7 @@ class ForceDspStage:
 
     def receive(self, rows: np.ndarray) -> None:
         """Analog-line rows from the plant (in step order)."""
-        if rows.size:
-            self.lines.append(int(rows["step"][0]), rows["v"])
+        self.lines.append_lines(rows)
 
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""
@@ -63,7 +62,7 @@ class ForceDspStage:
         if recs.size:
             if clock is not None:
                 recs["publish_ns"] = clock()
-            self.sink(FORCE_SAMPLES.topic, int(recs[0]["sample_ns"]), recs)
+            self.sink(FORCE_SAMPLES.topic, int(recs["sample_ns"][0]), recs)
         return recs
 
     def covers(self, t_ns: int) -> bool:

@@ -44,5 +44,5 @@ class HostStage:
         if writes.size:
             if clock is not None:
                 writes["write_ns"] = clock()
-            self.sink(FIELD_CH.topic, int(writes[0]["write_ns"]), writes)
+            self.sink(FIELD_CH.topic, int(writes["write_ns"][0]), writes)
         return writes

@@ -26,9 +26,9 @@ def _interpolate(ring: np.ndarray, h: float, last_step: int, times: np.ndarray,
             k, a = last_step - 1, 1.0
         else:
             a = x - k
-        r0, r1 = ring[k % n], ring[(k + 1) % n]
+        k0, k1 = k % n, (k + 1) % n  # (element access: a row view costs two atomics)
         for c in range(ring.shape[1]):
-            out[i, c] = (1.0 - a) * r0[c] + a * r1[c]
+            out[i, c] = (1.0 - a) * ring[k0, c] + a * ring[k1, c]
 
 
 @njit(cache=True)
@@ -39,7 +39,23 @@ def append_rows(ring: np.ndarray, pos: np.ndarray, step0: int, rows: np.ndarray)
         pos[0] = step0
     n, keep = rows.shape[0], ring.shape[0]
     for i in range(max(0, n - keep), n):
-        ring[(step0 + i) % keep] = rows[i]
+        j = (step0 + i) % keep
+        for c in range(rows.shape[1]):
+            ring[j, c] = rows[i, c]
+    pos[1] = step0 + n
+
+
+@njit(cache=True)
+def append_records(ring: np.ndarray, pos: np.ndarray, rows: np.ndarray) -> None:
+    """append_rows for ANALOG records (step, v), in step order, as the plant sends them."""
+    if pos[0] < 0:
+        pos[0] = rows[0].step
+    n, keep = rows.shape[0], ring.shape[0]
+    step0 = rows[0].step
+    for i in range(max(0, n - keep), n):
+        j = (step0 + i) % keep
+        for c in range(ring.shape[1]):
+            ring[j, c] = rows[i].v[c]
     pos[1] = step0 + n
 
 
@@ -62,6 +78,11 @@ class AnalogLines:
     def append(self, step0: int, rows: np.ndarray) -> None:
         """Rows (n, 7) for steps step0, step0 + 1, ..."""
         append_rows(self.ring, self.pos, step0, rows)
+
+    def append_lines(self, rows: np.ndarray) -> None:
+        """ANALOG records (shared.records) for consecutive steps."""
+        if rows.size:
+            append_records(self.ring, self.pos, rows)
 
     def span(self) -> tuple[float, float]:
         """The time span sample() can answer for."""
