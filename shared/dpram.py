@@ -162,8 +162,15 @@ class Ring:
         if recs.dtype != self.dtype:
             recs = recs.astype(self.dtype)
         n = recs.size
-        raw = np.ascontiguousarray(recs).view(np.uint8).reshape(n, self.dtype.itemsize)
         head = int(self._head[0])
+        if n == 1 and recs.flags.c_contiguous:  # the usual hand-off: one record
+            i = head % self.slots
+            self._seq[i] = -1  # sync: this slot is being rewritten
+            self._raw[i] = recs.view(np.uint8)
+            self._seq[i] = head  # sync: now it holds record `head`
+            self._head[0] = head + 1  # sync: publish after the slot is whole
+            return
+        raw = np.ascontiguousarray(recs).view(np.uint8).reshape(n, self.dtype.itemsize)
         keep = min(n, self.slots)  # a batch larger than the ring: only its tail survives,
         first = head + n - keep    # but every record still takes its sequence number
         for s0, s1, r0 in self.spans(first, keep):
@@ -199,6 +206,16 @@ class RingReader:
             n = min(n, max_records)
         if n <= 0:
             return np.empty(0, ring.dtype)
+        if n == 1:  # the usual hand-off: one record
+            i = self.next % ring.slots
+            out = np.empty(1, ring.dtype)
+            out.view(np.uint8)[:] = ring._raw[i]  # noqa: SLF001  copy the record first,
+            ok = int(ring._seq[i]) == self.next  # noqa: SLF001  sync: then its stamp
+            self.next += 1
+            if ok:
+                return out
+            self.lost += 1
+            return out[:0]
         out = np.empty(n, ring.dtype)
         raw = out.view(np.uint8).reshape(n, ring.dtype.itemsize)
         stamps = np.empty(n, np.int64)

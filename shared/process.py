@@ -19,8 +19,6 @@ from shared.pacing import Pacer, tighten_timer_slack
 from shared.telemetry import Batcher
 
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
-# The order in which a tick's work passes from processor to processor (virtual clock).
-CHAIN = ("plant", "force_dsp", "host", "servo_dsp")
 
 
 def peak_rss_mib() -> float:
@@ -91,6 +89,7 @@ class Peer:
         self._hb = getattr(self.clock, f"hb_{me}")
         self._asleep = {p: getattr(self.clock, f"asleep_{p}") for p in spec.bells
                         if p != "recorder"}
+        self._wm = {p: getattr(self.clock, f"wm_{p}") for p in self._asleep}
         self.beats = 0
         self.wall = spec.cfg["run"]["clock"] == "wall"
 
@@ -100,8 +99,6 @@ class Peer:
         ready. Returns it (CLOCK_MONOTONIC ns; rig time 0 under the wall clock)."""
         if self.wall:
             tighten_timer_slack()
-        else:
-            self._pin_for_the_chain()
         # Everything built so far lives to the end: keep the cyclic collector from walking
         # it again (a full collection of numpy + numba's objects pauses for milliseconds).
         gc.collect()
@@ -119,18 +116,6 @@ class Peer:
             self.bell.wait(0.01)
         return int(start.read()[0])
 
-    def _pin_for_the_chain(self) -> None:
-        """Virtual clock: put the chain plant -> force DSP -> host -> servo on alternate
-        cores, so the processor polling for its producer's output always polls on the
-        core its producer does not use. Left to itself the scheduler sometimes puts the
-        two on one core, and then each hand-off waits for a time slice to end."""
-        try:
-            cpus = sorted(os.sched_getaffinity(0))
-            if len(cpus) >= 2:
-                os.sched_setaffinity(0, {cpus[CHAIN.index(self.me) % 2]})
-        except (AttributeError, OSError, ValueError):
-            pass  # no affinity control here: the scheduler decides
-
     def beat(self) -> None:
         """One more heartbeat: the launcher's watchdog sees the counter advance."""
         self.beats += 1
@@ -143,7 +128,7 @@ class Peer:
                      aborted=lambda: int(abort.read()[0]) != 0)
 
     def watermark(self, who: str) -> int:
-        return int(getattr(self.clock, f"wm_{who}").read()[0])
+        return int(self._wm[who].read()[0])
 
     def publish(self, value: int, *wake: str) -> None:
         """Advance my watermark, then ring those of the processes that may now run (my
@@ -151,7 +136,7 @@ class Peer:
         are asleep on their doorbells. Ringing one that is awake would cost a system
         call here and a spurious wake-up there; waking one costs this process its core
         for a moment (the kernel runs the woken one), so only sleepers are rung."""
-        getattr(self.clock, f"wm_{self.me}").write(np.int64(value))  # sync: output is whole
+        self._wm[self.me].write(np.int64(value))  # sync: output is whole
         for w in wake:
             # sync: read after the watermark store; a waiter that raised its flag too late
             # for this look sees the new watermark in its own last look (x86 may reorder
@@ -166,7 +151,7 @@ class Peer:
         for is computing (producer_busy() is true) I poll, on the core it does not use,
         and see its output within microseconds; otherwise I sleep on my doorbell, which
         its predecessor rings when it hands over."""
-        wm = getattr(self.clock, f"wm_{who}")
+        wm = self._wm[who]
         if int(wm.read()[0]) > above:
             return
         abort = self.clock.abort
