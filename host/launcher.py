@@ -100,7 +100,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
                         rec.write(topic, t_ns, msg)
             dog.check(done)
             if not done:
-                memory.sample()
+                memory.sample(int(clock.wm_servo_dsp.read()[0]) / max(1, n_ticks))
             if progress is not None:
                 progress(int(clock.wm_servo_dsp.read()[0]), n_ticks)
             if not got_any:
@@ -144,19 +144,26 @@ def run_processes(cfg: dict, out_dir: Path | None,
 class _MemorySampler:
     """The rig's memory as the sum of its processes' PSS, all read at one instant (a
     forked process shares most pages with its parent, so their RSS add up to far more
-    than the rig uses). Keeps the sample with the largest total."""
+    than the rig uses). Keeps the sample with the largest total.
 
-    EVERY_S = 0.5
+    Reading a process's PSS walks its page tables under its memory-map lock, which
+    stalls it for a moment (measured: it raised the wall-clock DSP's p99 lateness from
+    0.14 to 1.3 ms when read every 0.5 s), so it is read only at a few points of the run;
+    the rig's memory grows with the run (the launcher keeps every message for the
+    summary), so the last point is the peak."""
+
+    AT = (0.5, 0.95)  # fractions of the run
 
     def __init__(self, procs: dict[str, mp.Process]) -> None:
         self.pids = {"launcher": os.getpid(), **{p: proc.pid for p, proc in procs.items()}}
         self.peak: dict[str, float | None] | None = None
-        self._next = time.monotonic()
+        self._due = list(self.AT)
 
-    def sample(self) -> None:
-        if time.monotonic() < self._next:
+    def sample(self, done: float) -> None:
+        if not self._due or done < self._due[0]:
             return
-        self._next = time.monotonic() + self.EVERY_S
+        while self._due and done >= self._due[0]:
+            self._due.pop(0)
         now = {p: pss_mib(pid) for p, pid in self.pids.items()}
         if any(v is None for v in now.values()):
             return

@@ -37,6 +37,21 @@ def peak_rss_mib() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+# Under the wall clock the processors ask for this nice value: above the launcher, which
+# records (decoding telemetry, compressing MCAP chunks) and must not delay a deadline.
+WALL_NICE = -10
+
+
+def _raise_priority() -> bool:
+    """Ask for WALL_NICE; False where this user may not (then the scheduler shares the
+    cores evenly with the recorder, and the lateness figures show it)."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, WALL_NICE)
+        return True
+    except (OSError, AttributeError):
+        return False
+
+
 def pss_mib(pid: int | str = "self") -> float | None:
     """A process's proportional set size, MiB: pages shared with the other forked
     processes count a share each, so the PSS of processes sampled at one instant add up
@@ -99,6 +114,7 @@ class Peer:
         ready. Returns it (CLOCK_MONOTONIC ns; rig time 0 under the wall clock)."""
         if self.wall:
             tighten_timer_slack()
+            self.raised_priority = _raise_priority()
         # Everything built so far lives to the end: keep the cyclic collector from walking
         # it again (a full collection of numpy + numba's objects pauses for milliseconds).
         gc.collect()
