@@ -312,16 +312,22 @@ def transition_findings(rows: Sequence[dict]) -> list[str]:
 def mode_findings(rows: Sequence[dict]) -> list[str]:
     """The comparisons the thesis reports between modes, as this run measured them."""
     by = {(r["mode"], r["force_rate_hz"]): r for r in rows}
-    default = {}
-    for r in rows:  # each mode at its own configured rate (the first listed otherwise)
-        default.setdefault(r["mode"], r)
+    # the comparisons between modes use each mode at its own configured rate (modes 4 and
+    # 5 at 250 Hz against mode 3's 2 kHz blocks would compare rates, not modes); rate
+    # sweeps are compared within a mode below
+    own = {m: mode_config(m, None)["force_dsp"]["rate_hz"] for m in MODES}
+    default = {r["mode"]: r for r in rows if r["force_rate_hz"] == own[r["mode"]]}
     out = []
+    missing = [m for m in MODES if m not in default and any(r["mode"] == m for r in rows)]
+    if missing:
+        out.append(f"modes {', '.join(map(str, missing))} did not run at their own rate: "
+                   "left out of the comparisons between modes")
     m1, m2 = default.get(1), default.get(2)
     if m1 and m2 and m1["sample_delay_s"] and m2["sample_delay_s"]:
         a, b = m2["sample_delay_s"]["p50"], m1["sample_delay_s"]["p50"]
         out.append(f"mode 2 at {m2['force_rate_hz']:.0f} Hz: sample delay p50 {a * 1e3:.2f} ms"
                    f" vs mode 1 {b * 1e3:.2f} ms ({'lower' if a < b else 'NOT lower'})")
-    if 3 in default:
+    if 3 in default and len(default) > 1:
         fd = {m: r["filter_delay_s"] for m, r in default.items() if r["filter_delay_s"] is not None}
         nz = {m: r["noise_30_40Hz_N"] for m, r in default.items()
               if r["noise_30_40Hz_N"] is not None}
@@ -340,13 +346,26 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
                              m4["switching_delays_s"], 1e3, "ms", "shorter")
                    + "; " + _paired("peak", m5["peak_normal_forces_N"],
                                     m4["peak_normal_forces_N"], 1.0, "N", "lower"))
-    for m in RATE_MODES:
+    for m in RATE_MODES:  # a mode against itself at each rate of the sweep
         rs = sorted((r for (mm, _), r in by.items() if mm == m), key=lambda r: r["force_rate_hz"])
+        if len(rs) > 1 and m in (4, 5) and {4, 5} <= {mm for mm, _ in by}:
+            for r4 in (r for r in rows if r["mode"] == 4):
+                r5 = by.get((5, r4["force_rate_hz"]))
+                if m == 5 and r5 and r4["force_rate_hz"] != own[4]:
+                    out.append(f"mode 5 vs mode 4 at {r4['force_rate_hz']:.0f} Hz: "
+                               + _paired("switching delay", r5["switching_delays_s"],
+                                         r4["switching_delays_s"], 1e3, "ms", "shorter"))
         if len(rs) > 1:
             desc = ", ".join(f"{r['force_rate_hz']:.0f} Hz: rise {r['force_rise_time_s'] * 1e3:.1f}"
                              f" ms / peak {r['peak_normal_force_N']:.1f} N / switch "
                              f"{r['switching_delay_s']['p50'] * 1e3:.2f} ms" for r in rs)
-            out.append(f"mode {m} by force rate: {desc}")
+            sw = [r["switching_delay_s"]["p50"] for r in rs]
+            rise = [r["force_rise_time_s"] for r in rs]
+            falls = all(b <= a for a, b in zip(sw, sw[1:], strict=False))
+            rise_falls = all(b <= a for a, b in zip(rise, rise[1:], strict=False))
+            out.append(f"mode {m} by force rate: {desc}; a higher rate "
+                       f"{'shortens' if falls else 'does NOT always shorten'} the switch and "
+                       f"{'shortens' if rise_falls else 'does NOT always shorten'} the rise")
     return out
 
 
