@@ -343,6 +343,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if d:
         print(f"  {'sample delay':<18} {d['min'] * 1e3:.2f} / {d['p50'] * 1e3:.2f} / "
               f"{d['max'] * 1e3:.2f} ms (min / p50 / max)")
+    if summary.get("lateness_s"):
+        print("  wall clock         lateness p50 / p99 / max ms, missed deadlines")
+        for p, late in summary["lateness_s"].items():
+            if late:
+                print(f"    {p:<16} {late['p50'] * 1e3:.3f} / {late['p99'] * 1e3:.3f} / "
+                      f"{late['max'] * 1e3:.2f}, {summary['deadline_misses'].get(p, 0)}")
     print(f"  log: {out / 'run.mcap'}, summary: {out / 'summary.json'}")
     return 0
 
