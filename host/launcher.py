@@ -29,12 +29,18 @@ from shared.board import Board
 from shared.boards import PROCESSORS, layouts
 from shared.dpram import Doorbell, wait_until
 from shared.process import WAIT_S, RunSpec, peak_rss_mib, pss_mib
+from shared.records import to_ns
+from shared.telemetry import RIG_FAULTS
 
 _CTX = mp.get_context("fork")
 
 
 class RigFaultError(RuntimeError):
     """A processor died or stopped answering; the message names it."""
+
+    def __init__(self, process: str, message: str) -> None:
+        super().__init__(message)
+        self.process = process
 
 
 def run_processes(cfg: dict, out_dir: Path | None,
@@ -108,11 +114,19 @@ def run_processes(cfg: dict, out_dir: Path | None,
         for p, proc in procs.items():
             proc.join(10)
             if proc.exitcode != 0:
-                raise RigFaultError(f"{p} exited with status {proc.exitcode}")
+                raise RigFaultError(p, f"{p} exited with status {proc.exitcode}")
         loop = time.perf_counter() - t_run
-    except BaseException:
+    except BaseException as e:
         if "clock" in boards:
             boards["clock"].abort.write(np.int64(1))
+        if rec is not None and "clock" in boards:
+            # the log says what ended the run, at the rig time the servo had reached
+            t_ns = int(boards["clock"].wm_servo_dsp.read()[0]) * to_ns(cfg["servo"]["period_s"])
+            who = e.process if isinstance(e, RigFaultError) else "launcher"
+            why = (str(e) if isinstance(e, RigFaultError)
+                   else "interrupted (SIGINT)" if isinstance(e, KeyboardInterrupt)
+                   else f"{type(e).__name__}: {e}")
+            rec.write(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": who, "reason": why})
         for proc in procs.values():
             proc.join(2)
             if proc.is_alive():
@@ -186,7 +200,7 @@ class _Watchdog:
     def check(self, done: set[str]) -> None:
         for p, proc in self.procs.items():
             if p not in done and proc.exitcode not in (None, 0):
-                raise RigFaultError(f"{p} exited with status {proc.exitcode} during the run")
+                raise RigFaultError(p, f"{p} exited with status {proc.exitcode} during the run")
         now = time.monotonic()
         for p in self.procs:
             beat = int(getattr(self.clock, f"hb_{p}").read()[0])
@@ -200,4 +214,4 @@ class _Watchdog:
             # period's silence is allowed to: before its first beat it gets WAIT_S
             limit = self.limit_s if self.seen[p][0] > 0 else max(self.limit_s, WAIT_S)
             if quiet > limit:
-                raise RigFaultError(f"{p} stopped answering (no heartbeat for {quiet:.1f} s)")
+                raise RigFaultError(p, f"{p} stopped answering (no heartbeat for {quiet:.1f} s)")

@@ -97,7 +97,13 @@ SERVO_EVENTS = Channel("/servo/events", "Law switches, impacts and faults", {
     "t_ns": _I, "kind": _S, "detail": _S,
 }, batched=False)
 
-CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, SERVO_EVENTS)
+RIG_FAULTS = Channel("/rig/faults", "What ended a run early: the processor and why "
+                     "(written by the launcher, the recorder, as it stops the rig)", {
+                         "t_ns": _I, "process": _S, "reason": _S,
+                     }, batched=False)
+
+CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, SERVO_EVENTS,
+            RIG_FAULTS)
 BY_TOPIC = {c.topic: c for c in CHANNELS}
 
 

@@ -71,6 +71,8 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
     assert set(_rig_segments()) == before
     msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
     assert "/plant/truth" in msgs and len(msgs["/servo/tick"]) >= 1
+    (fault,) = [m for _, m in msgs["/rig/faults"]]  # the log says what ended the run
+    assert fault["process"] == "plant" and "exited" in fault["reason"]
 
 
 def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():

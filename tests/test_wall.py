@@ -123,6 +123,10 @@ def test_a_hung_processor_is_named_by_the_watchdog_and_nothing_leaks(tmp_path):
     assert stopped
     assert _rig_segments() == before
     assert pss_mib(stopped[0]) is None  # the launcher ended it
+    from shared.recorder import read_channels
+
+    (fault,) = [m for _, m in read_channels(tmp_path / "run.mcap")["/rig/faults"]]
+    assert fault["process"] == "plant" and "stopped answering" in fault["reason"]
 
 
 def test_pss_of_a_live_process_is_read_and_of_a_missing_one_is_none():
@@ -155,3 +159,4 @@ def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(t
     assert not glob.glob(f"/dev/shm/rig{proc.pid}_*")
     msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
     assert msgs["/servo/tick"]
+    assert [m["reason"] for _, m in msgs["/rig/faults"]] == ["interrupted (SIGINT)"]
