@@ -123,3 +123,32 @@ def test_a_bad_force_rate_list_is_refused_with_one_line():
     r = run_rig("bench", "modes", "--force-rates", "250,abc", timeout=60)
     assert r.returncode == 2 and "--force-rates" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def _row(mode: int, rate: float, **kw) -> dict:
+    base = {"mode": mode, "force_rate_hz": rate, "sample_delay_s": {"p50": 1e-3},
+            "switching_delay_s": {"p50": 4e-3}, "switching_delays_s": [4e-3, 4e-3],
+            "filter_delay_s": 1e-3, "noise_30_40Hz_N": 0.02, "peak_normal_force_N": 68.0,
+            "peak_normal_forces_N": [68.0, 68.0], "force_rise_time_s": 0.05}
+    base.update(kw)
+    return base
+
+
+def test_findings_compare_modes_at_their_own_rates_and_pair_contacts():
+    rows = [_row(1, 250.0, sample_delay_s={"p50": 4.6e-3}),
+            _row(2, 4000.0, sample_delay_s={"p50": 0.9e-3}),
+            _row(3, 2000.0, filter_delay_s=3e-3, noise_30_40Hz_N=0.03),
+            _row(4, 2000.0, switching_delays_s=[5e-3, 4e-3]),
+            _row(5, 2000.0, switching_delays_s=[4e-3, 4e-3])]
+    f = bench.mode_findings(rows)
+    assert any("mode 2 at 4000 Hz" in x and "(lower)" in x for x in f)
+    assert any(x.startswith("largest filter delay: mode 3") for x in f)
+    assert any("smallest 30-40 Hz content: mode 1" in x and "NOT mode 3" in x for x in f)
+    paired = next(x for x in f if x.startswith("mode 5 vs mode 4"))
+    assert "shorter in 1, equal in 1, longer in 0 of 2" in paired
+    # a sweep without a mode's own rate leaves it out of the comparisons between modes
+    swept = [_row(1, 250.0), _row(3, 2000.0), _row(4, 250.0), _row(4, 1000.0),
+             _row(5, 250.0), _row(5, 1000.0)]
+    f = bench.mode_findings(swept)
+    assert f[0].startswith("modes 4, 5 did not run at their own rate")
+    assert any(x.startswith("mode 4 by force rate: 250 Hz") for x in f)
