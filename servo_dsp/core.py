@@ -59,16 +59,18 @@ class ServoCore:
         self.limits = np.array(s["joint_limits_rad"])
         self._lim = tuple(float(x) for x in self.limits.ravel())
         self._rows = table["phase"].size
-        self._phase, self._cycle = table["phase"], table["cycle"]
-        self._force, self._surf = table["contact_force"], table["surf"]
+        # per-row lookups as Python lists: indexing a numpy array per tick boxes a scalar
+        self._phase, self._cycle = table["phase"].tolist(), table["cycle"].tolist()
+        self._force = table["contact_force"].tolist()
+        self._travel = [1.0 if x >= 0.0 else -1.0 for x in table["surf"][:, 1].tolist()]
         self.fault = FAULT_NONE
         self.impacts = 0
 
     def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
         """(torque, telemetry) for tick inp.k; the torque takes effect at t_k + dt."""
         k = min(inp.k, self._rows - 1)
-        phase = int(self._phase[k])
-        cycle = int(self._cycle[k])
+        phase = self._phase[k]
+        cycle = self._cycle[k]
         q, qd = inp.q, inp.qd
         nx, ny, tx, ty = self.surface.normal_tangent(q)
         th = q[0] + q[1]
@@ -104,9 +106,8 @@ class ServoCore:
                                          g.lambda_tn, g.sign_boundary, self.surface.geom,
                                          self.l1, self.l2)
             else:
-                f_nd = float(self._force[k])
-                travel = 1.0 if self._surf[k, 1] >= 0.0 else -1.0
-                sigma = self.sigma_mode * travel
+                f_nd = self._force[k]
+                sigma = self.sigma_mode * self._travel[k]
                 tau, ev, e_fn, dxi = hybrid_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
                                                 g.lam, g.beta_f, g.gamma_f, self.surface.geom,
                                                 self.l1, self.l2, f_n, f_nd, self.e_vfn,
@@ -143,10 +144,12 @@ class ServoCore:
     def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
         if self.fault != FAULT_NONE:
             return
-        vals = (q[0], q[1], qd[0], qd[1], inp.force[0], inp.force[1], inp.force[2])
+        f = inp.force
+        isfinite = math.isfinite
         if inp.estop:
             self.fault = FAULT_ESTOP
-        elif not all(math.isfinite(x) for x in vals):
+        elif not (isfinite(q[0]) and isfinite(q[1]) and isfinite(qd[0]) and isfinite(qd[1])
+                  and isfinite(f[0]) and isfinite(f[1]) and isfinite(f[2])):
             self.fault = FAULT_NONFINITE
         elif not (self._lim[0] <= q[0] <= self._lim[1] and self._lim[2] <= q[1] <= self._lim[3]):
             self.fault = FAULT_JOINT_LIMIT

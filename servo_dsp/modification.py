@@ -40,6 +40,9 @@ class Modifier:
 
     def __init__(self, table: dict, surface: ServoSurface, elbow: str, depth: float) -> None:
         self.table = table
+        # per-row lookups as Python lists (same float64 values, no numpy scalar per tick)
+        self._phase = table["phase"].tolist()
+        self._surf = table["surf"].tolist()
         self.transition_depth = depth
         self.depth = depth
         self.surface = surface
@@ -89,8 +92,8 @@ class Modifier:
         plan = Desired(t["q"][k], t["qd"][k], t["qdd"][k])
         if not self.active:
             return plan
-        phase = int(t["phase"][k])
-        s, sd, sdd, u, ud, udd = t["surf"][k]
+        phase = self._phase[k]
+        s, sd, sdd, u, ud, udd = self._surf[k]
         delta = self.surface.delta
         if phase in (APPROACH, CONTACT):
             return self._cartesian(s, delta - self.depth, sd, 0.0, sdd, 0.0)
