@@ -114,7 +114,7 @@ class Peer:
         ready. Returns it (CLOCK_MONOTONIC ns; rig time 0 under the wall clock)."""
         if self.wall:
             tighten_timer_slack()
-            self.raised_priority = _raise_priority()
+            _raise_priority()
         # Everything built so far lives to the end: keep the cyclic collector from walking
         # it again (a full collection of numpy + numba's objects pauses for milliseconds).
         gc.collect()
