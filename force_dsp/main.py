@@ -67,7 +67,6 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
     schedule = stage.schedule
     host_bell = spec.bells["host"]
     T = round(spec.cfg["servo"]["period_s"] * 1e9)
-    beat_at = 0
     dropped = 0
     too_old = int(_WALL_HISTORY_S * 1e9) // 2
     for i, t_s in enumerate(schedule):
@@ -75,7 +74,7 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
         pacer.sleep_until(t_s)
         if pacer.now() - t_s > too_old:  # an overrun the DSP cannot catch up: skip it
             dropped += 1
-            pacer.misses += 1
+            pacer.missed()
             continue
         stage.receive(lines.read())
         give_up = time.monotonic() + WAIT_S
@@ -90,9 +89,6 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
             host_bell.ring()
         nxt = int(schedule[i + 1]) if i + 1 < schedule.size else t_s + T
         pacer.finished(nxt)
-        if t_s >= beat_at:
-            peer.publish(t_s // T)
-            peer.beat()
-            beat_at = t_s + T
+        peer.keep_alive(t_s)
     # lines overwritten before the DSP read them: it was far behind, and said so above
     return {**pacer.report(), "dropped_samples": dropped, "lost_records": lines.lost}

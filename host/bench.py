@@ -75,21 +75,18 @@ def measured_filter_delay_s(cfg: dict, tick: dict) -> np.ndarray:
     d = cfg["force_dsp"]
     T = round(cfg["servo"]["period_s"] * 1e9)
     valid = tick["sample_ns"] >= 0
-    if d["sync_with_servo"]:
-        ts = T
-        phase = 0
-    else:
-        ts = round(1e9 / d["rate_hz"])
-        phase = round(d["phase_s"] * 1e9)
     mean_sample = mean_sample_ns(cfg, tick)[valid]
-    # the newest sample that an unfiltered chain (DSP compute, one poll, forwarding) gets
-    # to the servo by the tick
-    chain = round((d["compute_time_s"] + cfg["host"]["poll_period_s"]
-                   + cfg["host"]["forward_time_s"]) * 1e9)
     t_k = tick["k"][valid] * T
-    newest_raw = phase + np.floor((t_k - chain - phase) / ts) * ts
     if d["sync_with_servo"]:
         newest_raw = t_k - T  # mode 1: the sample of the tick before, by construction
+    else:
+        # the newest sample that an unfiltered chain (DSP compute, one poll, forwarding)
+        # gets to the servo by the tick
+        ts = round(1e9 / d["rate_hz"])
+        phase = round(d["phase_s"] * 1e9)
+        chain = round((d["compute_time_s"] + cfg["host"]["poll_period_s"]
+                       + cfg["host"]["forward_time_s"]) * 1e9)
+        newest_raw = phase + np.floor((t_k - chain - phase) / ts) * ts
     return np.maximum(newest_raw - mean_sample, 0.0) * 1e-9
 
 
@@ -171,20 +168,25 @@ def _touch_time_s(cfg: dict) -> float:
     return float(first[0] * cfg["servo"]["period_s"]) if first.size else 0.0
 
 
-def bench_modes(runner: Runner, contacts: int, seed: int, rates: Sequence[float] | None,
-                overrides: Sequence[str] = (), files: Sequence[str | Path] = (),
-                tick: Callable[[], None] | None = None) -> list[ModeResult]:
-    """Run every mode (modes 2, 4 and 5 at each of rates, if given) over `contacts`
-    jittered contacts."""
+def modes_plan(rates: Sequence[float] | None) -> list[tuple[int, float | None]]:
+    """(mode, force rate or None for the mode's own) of every row `rig bench modes` runs:
+    modes 2, 4 and 5 at each of rates, if given."""
     plan: list[tuple[int, float | None]] = []
     for m in MODES:
         if rates and m in RATE_MODES:
             plan += [(m, float(r)) for r in rates]
         else:
             plan.append((m, None))
+    return plan
+
+
+def bench_modes(runner: Runner, contacts: int, seed: int, rates: Sequence[float] | None,
+                overrides: Sequence[str] = (), files: Sequence[str | Path] = (),
+                tick: Callable[[], None] | None = None) -> list[ModeResult]:
+    """Run every row of modes_plan(rates) over `contacts` jittered contacts."""
     results = []
     duration = None
-    for mode, rate in plan:
+    for mode, rate in modes_plan(rates):
         base = mode_config(mode, rate, overrides, files)
         if duration is None:
             duration = _touch_time_s(base) + SETTLE_S
@@ -346,15 +348,14 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
                              m4["switching_delays_s"], 1e3, "ms", "shorter")
                    + "; " + _paired("peak", m5["peak_normal_forces_N"],
                                     m4["peak_normal_forces_N"], 1.0, "N", "lower"))
+    for (m, rate), r4 in by.items():  # mode 5 against 4 at each swept rate
+        r5 = by.get((5, rate))
+        if m == 4 and r5 and rate != own[4]:
+            out.append(f"mode 5 vs mode 4 at {rate:.0f} Hz: "
+                       + _paired("switching delay", r5["switching_delays_s"],
+                                 r4["switching_delays_s"], 1e3, "ms", "shorter"))
     for m in RATE_MODES:  # a mode against itself at each rate of the sweep
         rs = sorted((r for (mm, _), r in by.items() if mm == m), key=lambda r: r["force_rate_hz"])
-        if len(rs) > 1 and m in (4, 5) and {4, 5} <= {mm for mm, _ in by}:
-            for r4 in (r for r in rows if r["mode"] == 4):
-                r5 = by.get((5, r4["force_rate_hz"]))
-                if m == 5 and r5 and r4["force_rate_hz"] != own[4]:
-                    out.append(f"mode 5 vs mode 4 at {r4['force_rate_hz']:.0f} Hz: "
-                               + _paired("switching delay", r5["switching_delays_s"],
-                                         r4["switching_delays_s"], 1e3, "ms", "shorter"))
         if len(rs) > 1:
             desc = ", ".join(f"{r['force_rate_hz']:.0f} Hz: rise {r['force_rise_time_s'] * 1e3:.1f}"
                              f" ms / peak {r['peak_normal_force_N']:.1f} N / switch "

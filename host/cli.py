@@ -369,9 +369,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return fn(cfg, None)
 
     if args.bench == "modes":
-        n_rates = len(args.force_rates) if args.force_rates else 1
-        total = args.contacts * (len(bench.MODES) - len(bench.RATE_MODES)
-                                 + len(bench.RATE_MODES) * n_rates)
+        total = args.contacts * len(bench.modes_plan(args.force_rates))
     else:
         total = 2 * 2 * len(bench.TRANSITION_ZETAS_M)
     out.mkdir(parents=True, exist_ok=True)

@@ -59,7 +59,6 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, start: int) -> dict:
     forward = stage.core.forward_ns
     T = to_ns(spec.cfg["servo"]["period_s"])
     end = spec.n_ticks * T
-    beat_at = 0
     while True:
         now = pacer.now()
         recs = records.read()  # a lost record here is counted, not fatal: real time
@@ -74,8 +73,5 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, start: int) -> dict:
             break
         else:
             peer.bell.wait(min(0.002, max(1e-4, (end - now) * 1e-9)))
-        if now >= beat_at:
-            peer.publish(now // T)
-            peer.beat()
-            beat_at = now + T
+        peer.keep_alive(now)
     return {**pacer.report(), "lost_records": records.lost}

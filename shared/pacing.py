@@ -92,6 +92,10 @@ class Pacer:
             return True
         return False
 
+    def missed(self) -> None:
+        """A period skipped outright (too late to be worth doing) is a missed deadline."""
+        self.misses += 1
+
     def report(self) -> dict:
         """{"lateness_s": {p50, p99, max}, "deadline_misses": n, "wakeups": n}."""
         late = self._late[: self._n] * 1e-9

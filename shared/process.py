@@ -106,6 +106,7 @@ class Peer:
                         if p != "recorder"}
         self._wm = {p: getattr(self.clock, f"wm_{p}") for p in self._asleep}
         self.beats = 0
+        self._alive_at = 0
         self.wall = spec.cfg["run"]["clock"] == "wall"
 
     def ready(self) -> int:
@@ -136,6 +137,15 @@ class Peer:
         """One more heartbeat: the launcher's watchdog sees the counter advance."""
         self.beats += 1
         self._hb.write(np.int64(self.beats))
+
+    def keep_alive(self, t_ns: int) -> None:
+        """Wall clock, called from a loop that runs faster than the servo: publish my
+        progress (rig time in servo ticks) and beat, at most once a servo period."""
+        if t_ns >= self._alive_at:
+            period = round(self.spec.cfg["servo"]["period_s"] * 1e9)
+            self.publish(t_ns // period)
+            self.beat()
+            self._alive_at = t_ns + period
 
     def pacer(self, start_ns: int) -> Pacer:
         """My deadlines under the wall clock, from the handshake's start instant."""
