@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from shared.config import CONFIG_DIR, ConfigError, load_config
+from shared.inject import InjectError, parse_injection
 
 
 class UsageError(Exception):
@@ -112,6 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="runs/latest", metavar="DIR",
                      help="output folder (default runs/latest)")
     run.add_argument("--json", action="store_true", help="print summary.json on stdout")
+    run.add_argument("--inject", action="append", default=[], metavar="PROCESS:ACTION@T",
+                     help="break something at simulated time T (repeatable; added to the "
+                     "config's inject.events): PROCESS one of plant, force_dsp, host, "
+                     "servo_dsp; ACTION one of kill, stop, delay=SECONDS, nan, overrange, "
+                     "flood (docs/faults.md)")
     _add_config_flags(run)
     _add_bench(sub)
     _add_latency_parser(sub)
@@ -239,7 +245,14 @@ def run_config(args: argparse.Namespace) -> dict:
         v = getattr(args, attr)
         if v is not None:
             sets.append(f'{key}="{v}"' if quoted else f"{key}={v!r}")
-    return load_config(files, sets + list(args.overrides))
+    cfg = load_config(files, sets + list(args.overrides))
+    for text in getattr(args, "inject", None) or ():
+        try:
+            parse_injection(text)
+        except InjectError as e:
+            raise UsageError(f"rig run: {e}") from None
+        cfg["inject"]["events"].append(text)
+    return cfg
 
 
 _COLUMNS = (

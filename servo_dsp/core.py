@@ -17,7 +17,9 @@ from servo_dsp.supervisor import Supervisor
 from shared.records import MOTION, STOPPED, TRANSITION, to_ns
 
 FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
-FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value")
+FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW = 4, 5, 6
+FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
+               "force over the sensor's safety limit", "rig fault", "control law error")
 _ZERO2 = np.zeros(2)
 
 

@@ -11,6 +11,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+from shared.inject import InjectError, parse_injection
+
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 DEFAULTS_FILE = CONFIG_DIR / "rig.toml"
 
@@ -141,7 +143,10 @@ _CHOICES: dict[str, frozenset[str]] = {
 }
 
 # Lists whose length the user chooses; every other list keeps the default's length.
-_FREE_LENGTH = frozenset({"impact.speeds_mps", "impact.angles_deg", "impact.elbows"})
+_FREE_LENGTH = frozenset({"impact.speeds_mps", "impact.angles_deg", "impact.elbows",
+                          "inject.events"})
+# Free-length lists that may be empty, with the type of their items.
+_MAY_BE_EMPTY = {"inject.events": ""}
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
@@ -195,6 +200,12 @@ def _coerce_scalar(where: str, key: str, default: Any, value: Any) -> Any:
 
 
 def _check_range(where: str, key: str, value: Any) -> None:
+    if key == "inject.events":
+        for text in value:
+            try:
+                parse_injection(text, f"{where}: {key}:")
+            except InjectError as e:
+                raise ConfigError(str(e)) from None
     if key in _CHOICES:
         items = value if isinstance(value, list) else [value]
         for item in items:
@@ -226,9 +237,9 @@ def _coerce(where: str, key: str, default: Any, value: Any) -> Any:
         if not isinstance(value, list):
             raise ConfigError(f"{where}: {key}: expected a list, got {_type_name(value)}")
         if key in _FREE_LENGTH:
-            if not value:
+            if not value and key not in _MAY_BE_EMPTY:
                 raise ConfigError(f"{where}: {key}: must not be empty")
-            proto = default[0]
+            proto = _MAY_BE_EMPTY[key] if key in _MAY_BE_EMPTY else default[0]
             out = [_coerce(where, f"{key}[{i}]", proto, v) for i, v in enumerate(value)]
         else:
             if len(value) != len(default):
