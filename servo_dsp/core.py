@@ -66,6 +66,7 @@ class ServoCore:
         self._force = table["contact_force"].tolist()
         self._travel = [1.0 if x >= 0.0 else -1.0 for x in table["surf"][:, 1].tolist()]
         self.fault = FAULT_NONE
+        self.fault_detail = ""  # what tripped the safe stop, in words, with the rig time
         self.impacts = 0
 
     def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
