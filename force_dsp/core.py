@@ -19,6 +19,7 @@ from numba import njit
 
 from force_dsp.adc import Adc, _quantise
 from shared.analog import AnalogLines, _interpolate
+from shared.force_filter import FORCE_DSP, ForceSamples, check_output, make_filter
 from shared.records import (
     FLAG_OVER_LIMIT,
     FLAG_SATURATED,
@@ -52,65 +53,87 @@ def _calibrate(counts: np.ndarray, temperature: np.ndarray, saturated: np.ndarra
 
 
 @njit(cache=True)
-def _emit(w: np.ndarray, flags: np.ndarray, times: np.ndarray, compute_ns: int, block: int,
-          st: np.ndarray, pend: np.ndarray, out: np.ndarray) -> int:
-    """Records of calibrated samples into out: one per sample, or (block > 1) one per
-    completed block, its mean, stamped with its newest sample. st = (next seq, samples
-    pending in the block, their flags), pend = their sum (in order, as numpy's mean sums
-    rows). Returns how many records."""
-    m = 0
+def _emit(w: np.ndarray, flags: np.ndarray, times: np.ndarray, compute_ns: int,
+          st: np.ndarray, out: np.ndarray) -> int:
+    """One record per calibrated sample into out (no filter). st = (next seq, unused,
+    flags pending). Returns how many records."""
     for i in range(times.shape[0]):
-        if block == 1:
-            r = out[m]
-            r.sample_ns, r.publish_ns, r.seq = times[i], times[i] + compute_ns, st[0]
-            for c in range(6):
-                r.wrench[c] = w[i, c]
-            r.count, r.flags = 1, flags[i]
-            st[0] += 1
-            m += 1
-            continue
+        r = out[i]
+        r.sample_ns, r.publish_ns, r.seq = times[i], times[i] + compute_ns, st[0]
         for c in range(6):
-            pend[c] = w[i, c] if st[1] == 0 else pend[c] + w[i, c]
-        st[1] += 1
+            r.wrench[c] = w[i, c]
+        r.count, r.flags = 1, flags[i]
+        st[0] += 1
+    return times.shape[0]
+
+
+@njit(cache=True)
+def _emit_filtered(index: np.ndarray, value: np.ndarray, window: np.ndarray,
+                   flags: np.ndarray, times: np.ndarray, compute_ns: int, st: np.ndarray,
+                   out: np.ndarray) -> int:
+    """One record per filter output into out, stamped with the sample it follows; its
+    flags are those of every sample since the previous output (st[2] holds them across
+    batches). st = (next seq, unused, flags pending). Returns how many records, -1 if the
+    index does not increase within the batch (nothing published)."""
+    m = index.shape[0]
+    prev = -1
+    for j in range(m):
+        if index[j] <= prev or index[j] >= times.shape[0]:
+            return -1
+        prev = index[j]
+    j = 0
+    for i in range(times.shape[0]):
         st[2] |= flags[i]
-        if st[1] == block:
-            r = out[m]
+        if j < m and index[j] == i:
+            r = out[j]
             r.sample_ns, r.publish_ns, r.seq = times[i], times[i] + compute_ns, st[0]
             for c in range(6):
-                r.wrench[c] = pend[c] / block
-            r.count, r.flags = block, st[2]
+                r.wrench[c] = value[j, c]
+            r.count, r.flags = window[j], st[2]
             st[0] += 1
-            st[1] = 0
             st[2] = 0
-            m += 1
+            j += 1
     return m
+
+
+@njit(cache=True)
+def _samples(ring: np.ndarray, pos: np.ndarray, h: float, times: np.ndarray, adc_lsb: float,
+             lo: int, hi: int, lsb: float, bias_v: np.ndarray, bias_temp: float,
+             drift: np.ndarray, C: np.ndarray, tip_offset: float, limit: float,
+             w: np.ndarray, flags: np.ndarray) -> bool:
+    """Once biased, sample the analog lines (ring and pos of shared.analog.AnalogLines) at
+    a batch of sampling instants (ns), convert and calibrate into w (n, 6) and flags (n,).
+    False if a time is outside the lines' span (nothing done)."""
+    n = times.shape[0]
+    t = times * 1e-9
+    first = max(pos[0], pos[1] - ring.shape[0]) * h
+    if pos[0] < 0 or t[0] < first - 1e-12 or t[n - 1] > (pos[1] - 1) * h + 1e-12:
+        return False
+    lines = np.empty((n, ring.shape[1]))
+    _interpolate(ring, h, pos[1] - 1, t, lines)
+    counts = np.empty((n, 6), np.int32)
+    sat = np.empty(n, np.bool_)
+    _quantise(lines[:, :6], adc_lsb, lo, hi, counts, sat)
+    _calibrate(counts, lines[:, 6], sat, lsb, bias_v, bias_temp, drift, C, tip_offset, limit,
+               w, flags)
+    return True
 
 
 @njit(cache=True)
 def _program(ring: np.ndarray, pos: np.ndarray, h: float, times: np.ndarray, adc_lsb: float,
              lo: int, hi: int, lsb: float, bias_v: np.ndarray, bias_temp: float,
              drift: np.ndarray, C: np.ndarray, tip_offset: float, limit: float,
-             compute_ns: int, block: int, st: np.ndarray, pend: np.ndarray,
-             out: np.ndarray) -> int:
-    """Once biased, the DSP's whole program for a batch of sampling instants (ns): sample
-    the analog lines (ring and pos of shared.analog.AnalogLines), convert, calibrate,
-    publish. Returns how many records went into out, -1 if a time is outside the lines'
-    span (nothing done)."""
+             compute_ns: int, st: np.ndarray, out: np.ndarray) -> int:
+    """The DSP's whole program without a filter, in one call: _samples, then one record
+    per sample. Returns how many records went into out, -1 if a time is outside the
+    lines' span (nothing done)."""
     n = times.shape[0]
-    t = times * 1e-9
-    first = max(pos[0], pos[1] - ring.shape[0]) * h
-    if pos[0] < 0 or t[0] < first - 1e-12 or t[n - 1] > (pos[1] - 1) * h + 1e-12:
-        return -1
-    lines = np.empty((n, ring.shape[1]))
-    _interpolate(ring, h, pos[1] - 1, t, lines)
-    counts = np.empty((n, 6), np.int32)
-    sat = np.empty(n, np.bool_)
-    _quantise(lines[:, :6], adc_lsb, lo, hi, counts, sat)
     w = np.empty((n, 6))
     flags = np.empty(n, np.uint32)
-    _calibrate(counts, lines[:, 6], sat, lsb, bias_v, bias_temp, drift, C, tip_offset, limit,
-               w, flags)
-    return _emit(w, flags, times, compute_ns, block, st, pend, out)
+    if not _samples(ring, pos, h, times, adc_lsb, lo, hi, lsb, bias_v, bias_temp, drift, C,
+                    tip_offset, limit, w, flags):
+        return -1
+    return _emit(w, flags, times, compute_ns, st, out)
 
 
 class ForceDspCore:
@@ -123,20 +146,24 @@ class ForceDspCore:
         self.lsb = 2.0 * s["adc_range_v"] / 2 ** s["adc_bits"]
         self.tip_offset = s["tip_offset_m"]
         self.limit = d["safety_limit_N"]
-        self.block = d["block_length"] if d["filter"] == "block" else 1
+        self.filter = make_filter(cfg, FORCE_DSP)  # None: every sample is a record
         self.compute_ns = to_ns(d["compute_time_s"])
         self.bias_samples = d["bias_samples"]
         self._bias_acc: list[np.ndarray] = []
         self._bias_temp: list[float] = []
         self.bias_v: np.ndarray | None = None
         self.bias_temp = 0.0
-        # (next seq, samples in the block being averaged, their flags) and their sum
+        # (next seq, unused, flags of the samples since the filter's last output)
         self._st = np.zeros(3, np.int64)
-        self._pend = np.zeros(6)
 
     @property
     def seq(self) -> int:
         return int(self._st[0])
+
+    def prime(self) -> None:
+        """Let the filter load what it calls (see ServoCore.prime)."""
+        if self.filter is not None:
+            self.filter.prime()
 
     def wrench(self, counts: np.ndarray, temperature: np.ndarray,
                saturated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -166,28 +193,45 @@ class ForceDspCore:
         if self.bias_v is None or start >= n:
             return np.zeros(0, FORCE_RECORD)
         w, flags = self.wrench(counts[start:], temperature[start:], saturated[start:])
-        times = np.ascontiguousarray(sample_ns[start:], dtype=np.int64)
+        return self._publish(np.ascontiguousarray(sample_ns[start:], dtype=np.int64), w, flags)
+
+    def _publish(self, times: np.ndarray, w: np.ndarray, flags: np.ndarray) -> np.ndarray:
+        """The records of calibrated samples: one each, or the filter's outputs."""
         out = np.empty(times.size, FORCE_RECORD)
-        return out[:_emit(w, flags, times, self.compute_ns, self.block, self._st, self._pend,
-                          out)]
+        f = self.filter
+        if f is None:
+            return out[:_emit(w, flags, times, self.compute_ns, self._st, out)]
+        index, value, window = check_output(f, times.size, f.filter(ForceSamples(
+            times, w, np.ones(times.size, np.int32))))
+        m = _emit_filtered(index, value, window, flags, times, self.compute_ns, self._st, out)
+        if m < 0:
+            raise RuntimeError(f"force_dsp.filter {f.setup.path} returned an index that is "
+                               f"not increasing within 0..{times.size - 1}")
+        return out[:m]
 
     def sample_and_process(self, lines: AnalogLines, adc: Adc, sample_ns: np.ndarray
                            ) -> np.ndarray:
         """process() of the ADC's conversions of the analog lines at sample_ns (in time
-        order); once the bias is known, in one compiled call."""
+        order); once the bias is known and without a filter, in one compiled call."""
         n = sample_ns.size
         if self.bias_v is None or n == 0:
             rows = lines.sample(sample_ns * 1e-9)
             counts, sat = adc.convert_many(rows[:, :6])
             return self.process(sample_ns, counts, sat, rows[:, 6])
-        out = np.empty(n, FORCE_RECORD)
-        m = _program(lines.ring, lines.pos, lines.h, sample_ns, adc.lsb, adc.lo, adc.hi,
-                     self.lsb, self.bias_v, self.bias_temp, self.drift, self.calibration,
-                     self.tip_offset, self.limit, self.compute_ns, self.block, self._st,
-                     self._pend, out)
-        if m < 0:
+        args = (lines.ring, lines.pos, lines.h, sample_ns, adc.lsb, adc.lo, adc.hi, self.lsb,
+                self.bias_v, self.bias_temp, self.drift, self.calibration, self.tip_offset,
+                self.limit)
+        if self.filter is None:
+            out = np.empty(n, FORCE_RECORD)
+            m = _program(*args, self.compute_ns, self._st, out)
+            if m < 0:
+                lines.sample(sample_ns * 1e-9)  # raises, naming the span
+            return out[:m]
+        w = np.empty((n, 6))
+        flags = np.empty(n, np.uint32)
+        if not _samples(*args, w, flags):
             lines.sample(sample_ns * 1e-9)  # raises, naming the span
-        return out[:m]
+        return self._publish(sample_ns, w, flags)
 
 
 @njit(cache=True)

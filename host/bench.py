@@ -42,7 +42,7 @@ def thesis_delays_s(cfg: dict) -> dict[str, list[float]]:
     dt = cfg["servo"]["compute_time_s"]
     d = cfg["force_dsp"]
     ts = T if d["sync_with_servo"] else 1.0 / d["rate_hz"]
-    dTf = filter_delay_s(cfg)
+    dTf = filter_delay_s(cfg) or 0.0  # a plug-in filter may not say
     mode = cfg["mode"]["number"]
     sample = {1: [T + dt, T + dt], 2: [dt, ts + dt], 3: [dt + dTf, T + dt + dTf],
               4: [dt + dTf, ts + dt + dTf], 5: [dt + dTf, ts + dt + dTf]}[mode]

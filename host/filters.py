@@ -1,5 +1,6 @@
-"""The host's force filters of modes 4 and 5 (SPEC.md section 4), run once per force sample
-as the host forwards it.
+"""The host's force filters of modes 4 and 5 (SPEC.md section 4), run once per force record
+as the host forwards it: ForceFilters (shared/force_filter.py) like any plug-in, named
+"sliding" and "variable" in host.filter.
 
 Mode 4's n-sample sliding average delays the force by (n - 1)/2 samples. Mode 5 shortens
 that at the moment it matters: when a sample crosses the contact threshold (|F_xy| goes
@@ -15,30 +16,32 @@ import math
 import numpy as np
 from numba import njit
 
-NONE, SLIDING, VARIABLE = 0, 1, 2
+from shared.force_filter import HOST, FilteredForce, FilterSetup, ForceFilter, ForceSamples
+
+SLIDING, VARIABLE = 1, 2
 
 
 @njit(cache=True)
 def _run(kind: int, n: int, threshold: float, x: np.ndarray, ring: np.ndarray,
          state: np.ndarray, out: np.ndarray, windows: np.ndarray) -> None:
-    """state = (samples seen, current window, last sample above threshold)."""
+    """The first c columns of x (m, >= c) through the window into out (m, c); ring (n, c)
+    holds the last n samples. state = (samples seen, current window, last sample above
+    threshold)."""
     seen, window, above_prev = int(state[0]), int(state[1]), state[2] > 0.5
+    cols = out.shape[1]
     for i in range(x.shape[0]):
         slot = seen % n
-        for j in range(3):
+        for j in range(cols):
             ring[slot, j] = x[i, j]
         seen += 1
-        if kind == NONE:
-            w = 1
+        above = math.hypot(x[i, 0], x[i, 1]) >= threshold
+        if kind == VARIABLE and above and not above_prev:
+            window = 1
         else:
-            above = math.hypot(x[i, 0], x[i, 1]) >= threshold
-            if kind == VARIABLE and above and not above_prev:
-                window = 1
-            else:
-                window = min(window + 1, n)
-            above_prev = above
-            w = min(window, seen) if kind == VARIABLE else min(n, seen)
-        for j in range(3):
+            window = min(window + 1, n)
+        above_prev = above
+        w = min(window, seen) if kind == VARIABLE else min(n, seen)
+        for j in range(cols):
             acc = 0.0
             for m in range(w):
                 acc += ring[(seen - 1 - m) % n, j]
@@ -47,26 +50,42 @@ def _run(kind: int, n: int, threshold: float, x: np.ndarray, ring: np.ndarray,
     state[0], state[1], state[2] = seen, window, 1.0 if above_prev else 0.0
 
 
-class ForceFilter:
-    """Passthrough (modes 1-3), sliding average (mode 4) or variable sliding average (5)."""
+class SlidingAverage(ForceFilter):
+    """Mode 4: the mean of the last n records' forces (n = host.filter_length). It
+    filters Fx, Fy, Fz, what the host forwards, and outputs those three columns."""
 
-    def __init__(self, kind: str, n: int, threshold: float) -> None:
-        self.kind = {"none": NONE, "sliding": SLIDING, "variable": VARIABLE}[kind]
-        self.n = n if self.kind != NONE else 1
-        self.threshold = threshold
+    where = HOST
+    _kind = SLIDING
+
+    def __init__(self, setup: FilterSetup) -> None:
+        super().__init__(setup)
+        self.n = setup.length
+        self.threshold = setup.contact_threshold_N
         self.ring = np.zeros((self.n, 3))
         self.state = np.array([0.0, float(self.n), 0.0])
+        self._grow(64)
 
-    def run(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Filter a batch (m, 3) in order: (filtered (m, 3), window length per sample)."""
-        out = np.empty((x.shape[0], 3))
-        windows = np.empty(x.shape[0], np.int32)
-        _run(self.kind, self.n, self.threshold, np.ascontiguousarray(x, dtype=np.float64),
-             self.ring, self.state, out, windows)
-        return out, windows
+    def _grow(self, size: int) -> None:
+        # output buffers, reused from call to call (FilteredForce allows it)
+        self._index = np.arange(size)
+        self._out = np.empty((size, 3))
+        self._windows = np.empty(size, np.int32)
+
+    def filter(self, batch: ForceSamples) -> FilteredForce:
+        m = batch.wrench.shape[0]
+        if m > self._index.shape[0]:
+            self._grow(2 * m)
+        out, windows = self._out[:m], self._windows[:m]
+        _run(self._kind, self.n, self.threshold, batch.wrench, self.ring, self.state, out,
+             windows)
+        return FilteredForce(self._index[:m], out, windows)
+
+    def group_delay_s(self) -> float:
+        """(n - 1)/2 sample periods (mode 5: at its full window)."""
+        return (self.n - 1) / 2.0 / self.setup.rate_hz
 
 
-def make_filter(cfg: dict) -> ForceFilter:
-    """The host filter a config asks for."""
-    h = cfg["host"]
-    return ForceFilter(h["filter"], h["filter_length"], h["contact_threshold_N"])
+class VariableSlidingAverage(SlidingAverage):
+    """Mode 5: as mode 4, the window collapsing to 1 at a contact-threshold crossing."""
+
+    _kind = VARIABLE

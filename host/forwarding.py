@@ -1,15 +1,16 @@
 """The host's force forwarding in polling mode: every poll period it takes the records the
-force DSP has published since the last poll from the force DPRAM ring, runs each through
-the mode's filter, and writes the newest result into the servo DPRAM's force field,
-forward_time after the poll. The force field keeps the sample time of the newest sample
-it was made from, so the servo's sample delay is measured end to end."""
+force DSP has published since the last poll from the force DPRAM ring, runs them through
+the host's filter (host.filter, a shared.force_filter.ForceFilter; none in modes 1-3), and
+writes the newest result into the servo DPRAM's force field, forward_time after the poll.
+The force field keeps the sample time of the newest sample it was made from, so the
+servo's sample delay is measured end to end."""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from host.filters import _run, make_filter
+from shared.force_filter import HOST, ForceSamples, check_output, make_filter
 from shared.records import FORCE_FIELD, to_ns
 
 
@@ -20,7 +21,7 @@ class ForwarderCore:
         h = cfg["host"]
         self.poll_ns = to_ns(h["poll_period_s"])
         self.forward_ns = to_ns(h["forward_time_s"])
-        self.filter = make_filter(cfg)
+        self.filter = make_filter(cfg, HOST)  # None: the records' forces as they are
         self.seq = 0
 
     def poll_time(self, publish_ns: np.ndarray) -> np.ndarray:
@@ -31,27 +32,38 @@ class ForwarderCore:
         """Field writes for records (FORCE_RECORD, in publish order)."""
         if records.size == 0:
             return np.zeros(0, FORCE_FIELD)
-        f = self.filter
         out = np.empty(records.size, FORCE_FIELD)
-        m = _forward(records, f.kind, f.n, f.threshold, f.ring, f.state, self.poll_ns,
-                     self.forward_ns, self.seq, out)
+        f = self.filter
+        if f is None:
+            m = _forward(records, self.poll_ns, self.forward_ns, self.seq, out)
+        else:
+            index, value, window = check_output(f, records.size, f.filter(ForceSamples(
+                records["sample_ns"], records["wrench"], records["count"])))
+            m = _writes(records, index, value, window, self.poll_ns, self.forward_ns,
+                        self.seq, out)
+            if m < 0:
+                raise RuntimeError(f"host.filter {f.setup.path} returned an index that is "
+                                   f"not increasing within 0..{records.size - 1}")
         self.seq += m
         return out[:m]
 
+    def prime(self) -> None:
+        """Let the filter load what it calls (see ServoCore.prime)."""
+        if self.filter is not None:
+            self.filter.prime()
+
 
 @njit(cache=True)
-def _forward(records: np.ndarray, kind: int, n: int, threshold: float, ring: np.ndarray,
-             state: np.ndarray, poll_ns: int, forward_ns: int, seq0: int, out: np.ndarray
+def _forward(records: np.ndarray, poll_ns: int, forward_ns: int, seq0: int, out: np.ndarray
              ) -> int:
-    """Filter the records' forces (host.filters) and make the field writes, in one call."""
-    x = np.empty((records.shape[0], 3))
-    for i in range(records.shape[0]):
-        for j in range(3):
-            x[i, j] = records[i].wrench[j]
-    value = np.empty((records.shape[0], 3))
-    window = np.empty(records.shape[0], np.int32)
-    _run(kind, n, threshold, x, ring, state, value, window)
-    return _writes(records, value, window, poll_ns, forward_ns, seq0, out)
+    """The field writes of unfiltered records, in one call."""
+    n = records.shape[0]
+    value = np.empty((n, 6))
+    for i in range(n):
+        for j in range(6):
+            value[i, j] = records[i].wrench[j]
+    return _writes(records, np.arange(n), value, np.ones(n, np.int32), poll_ns, forward_ns,
+                   seq0, out)
 
 
 @njit(cache=True)
@@ -64,24 +76,31 @@ def landed(writes: np.ndarray, t_ns: int) -> int:
 
 
 @njit(cache=True)
-def _writes(records: np.ndarray, value: np.ndarray, window: np.ndarray, poll_ns: int,
-            forward_ns: int, seq0: int, out: np.ndarray) -> int:
-    """One write per poll that found records: the newest record's filtered value, written
-    forward_ns after the poll (the first poll at or after its publication)."""
+def _writes(records: np.ndarray, index: np.ndarray, value: np.ndarray, window: np.ndarray,
+            poll_ns: int, forward_ns: int, seq0: int, out: np.ndarray) -> int:
+    """One write per poll that found filter outputs: the newest output's value, written
+    forward_ns after the poll (the first poll at or after the publication of the record it
+    follows, records[index[j]]). -1 if the index does not increase within the records."""
     m = 0
-    n = records.shape[0]
-    for i in range(n):
-        poll = -(-records[i].publish_ns // poll_ns) * poll_ns
-        if i + 1 < n:
-            nxt = -(-records[i + 1].publish_ns // poll_ns) * poll_ns
+    n = index.shape[0]
+    prev = -1
+    for j in range(n):
+        if index[j] <= prev or index[j] >= records.shape[0]:
+            return -1
+        prev = index[j]
+    for j in range(n):
+        r = records[index[j]]
+        poll = -(-r.publish_ns // poll_ns) * poll_ns
+        if j + 1 < n:
+            nxt = -(-records[index[j + 1]].publish_ns // poll_ns) * poll_ns
             if nxt == poll:
                 continue
-        out[m].sample_ns = records[i].sample_ns
+        out[m].sample_ns = r.sample_ns
         out[m].write_ns = poll + forward_ns
         out[m].seq = seq0 + m
-        for j in range(3):
-            out[m].force[j] = value[i, j]
-        out[m].window = window[i]
-        out[m].flags = records[i].flags
+        for c in range(3):
+            out[m].force[c] = value[j, c]
+        out[m].window = window[j]
+        out[m].flags = r.flags
         m += 1
     return m

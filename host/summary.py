@@ -20,6 +20,8 @@ import math
 import numpy as np
 
 from shared.arm import forward_kinematics
+from shared.force_filter import FORCE_DSP, HOST, make_filter
+from shared.plugins import PluginError, load_class
 from shared.records import CONSTRAINED, CONTACT, LEAVE, TRANSITION
 from shared.surface import SurfaceCoords
 
@@ -39,18 +41,36 @@ def _stats(x: np.ndarray) -> dict | None:
     return {"min": float(np.min(x)), "p50": float(np.median(x)), "max": float(np.max(x))}
 
 
-def filter_delay_s(cfg: dict) -> float:
-    """Group delay of the filter this mode runs: (n - 1)/2 sample periods of a length-n
-    average (mode 5 at its full window); 0 with no filter."""
-    rate = cfg["force_dsp"]["rate_hz"]
-    if cfg["force_dsp"]["sync_with_servo"]:
-        rate = 1.0 / cfg["servo"]["period_s"]
-    n = 1
-    if cfg["force_dsp"]["filter"] == "block":
-        n = cfg["force_dsp"]["block_length"]
-    elif cfg["host"]["filter"] in ("sliding", "variable"):
-        n = cfg["host"]["filter_length"]
-    return (n - 1) / 2.0 / rate
+def filter_delay_s(cfg: dict) -> float | None:
+    """Group delay of the filters this config runs, the force DSP's plus the host's, as
+    each declares it (ForceFilter.group_delay_s: (n - 1)/2 sample periods of the built-in
+    length-n averages, mode 5 at its full window); 0 with no filter, None if a filter does
+    not say or cannot be loaded here."""
+    total = 0.0
+    for where in (FORCE_DSP, HOST):
+        try:
+            f = make_filter(cfg, where)
+        except PluginError:
+            return None
+        if f is None:
+            continue
+        d = f.group_delay_s()
+        if d is None:
+            return None
+        total += d
+    return total
+
+
+def _reports(cfg: dict, name: str) -> bool:
+    """Whether the run's control law reports the estimate `name` (its /servo/tick column
+    holds 0 if not); True if the law cannot be loaded here (an old log)."""
+    from servo_dsp.law_api import ServoLaw
+
+    try:
+        cls = load_class("servo.law", cfg["servo"]["law"], ServoLaw)
+    except (PluginError, KeyError):
+        return True
+    return name in cls.telemetry
 
 
 def publish_period_s(cfg: dict) -> float:
@@ -80,7 +100,7 @@ def expected_delays_s(cfg: dict) -> dict:
         switch = [dt + pf + fwd, 2 * T + dt]
     else:
         sample = [dt + pf + fwd, dt + pf + poll + fwd + pub]
-        switch = [dt + pf + fwd, dt + pf + poll + fwd + pub + T + filter_delay_s(cfg)]
+        switch = [dt + pf + fwd, dt + pf + poll + fwd + pub + T + (filter_delay_s(cfg) or 0.0)]
     return {"sample_delay_s": sample, "switching_delay_s": switch}
 
 
@@ -199,8 +219,10 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "force_rise_time_s": rise, "force_overshoot_pct": overshoot,
         "force_error_l2": force_l2, "force_error_rms_N": force_rms,
         "normal_error_rms_m": n_rms, "tangential_error_rms_m": t_rms,
-        "xi_true": xi_true, "xi_hat_final": float(tick["xi_hat"][-1]),
-        "beta_hat_final": [float(tick[f"beta{i}"][-1]) for i in (1, 2, 3)],
+        "xi_true": xi_true,
+        "xi_hat_final": float(tick["xi_hat"][-1]) if _reports(cfg, "xi_hat") else None,
+        "beta_hat_final": ([float(tick[f"beta{i}"][-1]) for i in (1, 2, 3)]
+                           if _reports(cfg, "beta1") else None),
         "noise_30_40Hz_N": noise,
         "deadline_misses": facts.get("deadline_misses", {}),
         "lateness_s": facts.get("lateness_s"),

@@ -1,7 +1,9 @@
 """The servo DSP's program, once per tick T_s: read the force field and the resolvers at
-the start of the tick, decide the law, compute the torque; the torque leaves dt later
-(the caller applies it). Safety: joint limit switches, the emergency stop and non-finite
-values trip a safe stop (zero torque from then on)."""
+the start of the tick, run the control law (servo.law, a ServoLaw loaded by its import
+path; the thesis's complete-task controller by default), and emit the torque; it leaves
+dt later (the caller applies it). Safety: joint limit switches, the emergency stop,
+non-finite values and a control law that fails (raises, or returns a torque that is not
+a finite (2,) float64 array) trip a safe stop (zero torque from then on)."""
 
 from __future__ import annotations
 
@@ -11,16 +13,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from servo_dsp.geometry import ServoSurface
-from servo_dsp.laws import Gains, hybrid_law, motion_law, transition_law
-from servo_dsp.modification import Modifier
-from servo_dsp.supervisor import Supervisor
-from shared.records import MOTION, STOPPED, TRANSITION, to_ns
+from servo_dsp.law_api import ESTIMATES, LAW_KINDS, LawInput, LawOutput, LawSetup, ServoLaw
+from shared.plugins import PluginError, load_class, make_params
+from shared.records import STOPPED, TRANSITION, to_ns
 
 FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
 FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW = 4, 5, 6
 FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
                "force over the sensor's safety limit", "rig fault", "control law error")
 _ZERO2 = np.zeros(2)
+_F64 = np.dtype(np.float64)
+_NO_ESTIMATES = [0.0] * len(ESTIMATES)
 
 
 @dataclass
@@ -37,37 +40,66 @@ class TickInput:
 
 
 class ServoCore:
-    """Laws + supervisor + trajectory modification + adaptation state."""
+    """The servo's tick around its control law: inputs, safety, the law, its checks."""
 
     def __init__(self, cfg: dict, table: dict) -> None:
         s = cfg["servo"]
-        a = cfg["plant"]["arm"]
-        self.l1, self.l2 = a["l1"], a["l2"]
         self.period = s["period_s"]
         self.dt_ns = to_ns(s["compute_time_s"])
         self.period_ns = to_ns(self.period)
-        self.gains = Gains.from_config(cfg)
-        self.adaptive = s["motion_law"] == "adaptive"
-        self.adapt_xi = s["adapt_xi"]
         self.table = table
         self.surface = ServoSurface(cfg)
-        self.modifier = Modifier(table, self.surface, cfg["task"]["elbow"],
-                                 s["transition_depth_m"])
-        self.supervisor = Supervisor(cfg)
-        self.beta_hat = np.array(s["beta0"], dtype=float)
-        self.xi_hat = s["xi0"]
-        self.e_vfn = 0.0
-        self.sigma_mode = 1.0 if s["tangential_model"] == "along" else -1.0
         self.limits = np.array(s["joint_limits_rad"])
         self._lim = tuple(float(x) for x in self.limits.ravel())
         self._rows = table["phase"].size
         # per-row lookups as Python lists: indexing a numpy array per tick boxes a scalar
         self._phase, self._cycle = table["phase"].tolist(), table["cycle"].tolist()
         self._force = table["contact_force"].tolist()
-        self._travel = [1.0 if x >= 0.0 else -1.0 for x in table["surf"][:, 1].tolist()]
         self.fault = FAULT_NONE
         self.fault_detail = ""  # what tripped the safe stop, in words, with the rig time
         self.impacts = 0
+        self.law_path = s["law"]
+        self.law, plan = self._build_law(cfg, table)
+        self._plan = list(zip(plan["q"], plan["qd"], plan["qdd"], strict=True))  # row views
+        names = type(self.law).telemetry
+        self._n_telemetry = len(names)
+        # the law's telemetry: the estimate columns of /servo/tick, the rest (law_names)
+        # for /servo/law
+        self._est_direct = tuple(names[:len(ESTIMATES)]) == ESTIMATES
+        self._est_index = [names.index(n) if n in names else -1 for n in ESTIMATES]
+        self._extra_index = [i for i, n in enumerate(names) if n not in ESTIMATES]
+        self.law_names = tuple(names[i] for i in self._extra_index)
+        self._est = _NO_ESTIMATES
+        self._extra = [0.0] * len(self.law_names) if self.law_names else None
+        self._law_cycle = -1
+        self._last_law = -1
+
+    def _build_law(self, cfg: dict, table: dict) -> tuple[ServoLaw, dict]:
+        """Load servo.law in this process and build it (before time starts); with the
+        read-only plan it was given."""
+        s = cfg["servo"]
+        cls = load_class("servo.law", s["law"], ServoLaw)
+        names = cls.telemetry
+        if (not isinstance(names, tuple) or len(set(names)) != len(names)
+                or not all(isinstance(n, str) and n.isidentifier() and n not in ("k", "t_ns")
+                           for n in names)):
+            raise PluginError(f"servo.law = {s['law']!r}: {cls.__name__}.telemetry must be a "
+                              "tuple of distinct names (identifiers other than k, t_ns)")
+        params = make_params(cls, "servo.law_params", s["law_params"])
+        plan = {}
+        for key, v in table.items():  # the law reads the plan; it cannot write it
+            if isinstance(v, np.ndarray):
+                v = v.view()
+                v.flags.writeable = False
+            plan[key] = v
+        setup = LawSetup(s["law"], cfg, params, plan, ServoSurface(cfg))
+        try:
+            return cls(setup), plan
+        except PluginError:
+            raise
+        except Exception as e:  # noqa: BLE001 - whatever the law's constructor raises
+            raise PluginError(f"servo.law = {s['law']!r}: building {cls.__name__} raised "
+                              f"{type(e).__name__}: {_one_line(e)}") from None
 
     def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
         """(torque, telemetry) for tick inp.k; the torque takes effect at t_k + dt."""
@@ -81,68 +113,85 @@ class ServoCore:
         fx = c * inp.force[0] - s * inp.force[1]
         fy = s * inp.force[0] + c * inp.force[1]
         f_n, f_t = nx * fx + ny * fy, tx * fx + ty * fy
-        if cycle != self.supervisor.cycle:
-            self.modifier.reset()
-            self.e_vfn = 0.0
         self._check_safety(q, qd, inp)
         law = STOPPED
         tau = _ZERO2
         ev = _ZERO2
+        q_d, qd_d, qdd_d = self._plan[k]
         if self.fault == FAULT_NONE:
-            dec = self.supervisor.step(phase, cycle, f_n)
-            law = dec.law
-            if dec.impact:
-                self.impacts += 1
-                self.modifier.activate(q)
-            if dec.settled:
-                self.modifier.settle(q)
-            d = self.modifier.desired(k)
-            g = self.gains
-            if law == MOTION:
-                tau, ev, dbeta = motion_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
-                                            g.lam, g.adapt)
-                if self.adaptive:
-                    self.beta_hat = self.beta_hat + self.period * dbeta
-                self.e_vfn = 0.0
-            elif law == TRANSITION:
-                tau, ev = transition_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv, g.lam,
-                                         g.lambda_tn, g.sign_boundary, self.surface.geom,
-                                         self.l1, self.l2)
+            try:
+                if cycle != self._law_cycle:
+                    self._law_cycle = cycle
+                    self.law.new_cycle(cycle)
+                out = self.law.step(LawInput(
+                    k, k * self.period, q, qd, q_d, qd_d, qdd_d, phase, cycle, f_n, f_t,
+                    self._force[k], (nx, ny), (tx, ty), inp.force, inp.force_sample_ns))
+            except Exception as e:  # noqa: BLE001 - a law's failure is a safe stop
+                self._law_fault(f"raised {type(e).__name__}: {_one_line(e)}", k)
             else:
-                f_nd = self._force[k]
-                sigma = self.sigma_mode * self._travel[k]
-                tau, ev, e_fn, dxi = hybrid_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
-                                                g.lam, g.beta_f, g.gamma_f, self.surface.geom,
-                                                self.l1, self.l2, f_n, f_nd, self.e_vfn,
-                                                self.xi_hat, sigma)
-                self.e_vfn += self.period * e_fn
-                if self.adapt_xi:
-                    self.xi_hat += self.period * dxi
-            if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
-                self.fault = FAULT_NONFINITE
-                law, tau = STOPPED, _ZERO2
-        else:
-            d = self.modifier.desired(k)
+                try:
+                    tau, law, q_d, qd_d, ev = self._accept(out, q_d, qd_d)
+                except _OutputError as r:
+                    self._law_fault(str(r), k)
+                except Exception as e:  # noqa: BLE001 - an output nothing can be made of
+                    self._law_fault(f"returned an output the servo cannot use "
+                                    f"({type(e).__name__}: {_one_line(e)})", k)
+        est = self._est
         return tau, {
             "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
-            "phase": phase, "cycle": cycle, "q": q, "qd": qd, "q_d": d.q, "qd_d": d.qd,
+            "phase": phase, "cycle": cycle, "q": q, "qd": qd, "q_d": q_d, "qd_d": qd_d,
             "ev": ev, "tau": tau, "f_n": f_n, "f_t": f_t, "sample_ns": inp.force_sample_ns,
-            "window": inp.force_window, "beta_hat": self.beta_hat,
-            "xi_hat": self.xi_hat, "e_vfn": self.e_vfn, "fault": self.fault,
+            "window": inp.force_window, "beta_hat": est[0:3], "xi_hat": est[3],
+            "e_vfn": est[4], "fault": self.fault, "law_telemetry": self._extra,
         }
 
+    def _law_fault(self, what: str, k: int) -> None:
+        """The safe stop for a failed control law, its detail naming the law."""
+        self.fault = FAULT_LAW
+        self.fault_detail = f"{self.law_path} {what} at t={k * self.period:.3f} s"
+
+    def _accept(self, out: object, q_d: np.ndarray, qd_d: np.ndarray) -> tuple:
+        """(tau, law, q_d, qd_d, e_v) of a law's output, its telemetry taken; _OutputError
+        (what is wrong, in words) if the servo must not use it."""
+        if type(out) is not LawOutput:
+            raise _OutputError(f"returned {type(out).__name__}, not a LawOutput")
+        tau, law, oq, oqd, ev, values = out
+        if not (type(tau) is np.ndarray and tau.shape == (2,) and tau.dtype == _F64):
+            raise _OutputError(f"returned a torque {_describe(tau)}, not a (2,) float64 array")
+        if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
+            raise _OutputError(f"returned a non-finite torque ({float(tau[0])!r}, "
+                           f"{float(tau[1])!r})")
+        if law not in LAW_KINDS:
+            raise _OutputError(f"returned law {law!r}, not MOTION, TRANSITION or CONSTRAINED")
+        for name, v in (("q_d", oq), ("qd_d", oqd), ("e_v", ev)):
+            if v is not None and not (type(v) is np.ndarray and v.shape == (2,)
+                                      and v.dtype == _F64):
+                raise _OutputError(f"returned {name} {_describe(v)}, not a (2,) float64 array")
+        if len(values) != self._n_telemetry:
+            raise _OutputError(f"returned {len(values)} telemetry values for the "
+                           f"{self._n_telemetry} it declares")
+        values = [float(v) for v in values]
+        if self._est_direct:
+            self._est = values[:5]
+        else:
+            self._est = [values[i] if i >= 0 else 0.0 for i in self._est_index]
+        if self._extra is not None:
+            self._extra = [values[i] for i in self._extra_index]
+        if law == TRANSITION and self._last_law != TRANSITION:
+            self.impacts += 1
+        self._last_law = law
+        return (tau, law, q_d if oq is None else oq, qd_d if oqd is None else oqd,
+                _ZERO2 if ev is None else ev)
+
     def prime(self) -> None:
-        """Call every compiled kernel once on the first table row (numba loads, or on a
-        fresh checkout compiles, a kernel on its first call; the run should not pay that
-        mid-task). No state changes."""
-        t, g = self.table, self.gains
-        q, qd, qdd = t["q"][0], t["qd"][0], t["qdd"][0]
-        motion_law(q, qd, q, qd, qdd, self.beta_hat, g.fv, g.lam, g.adapt)
-        transition_law(q, qd, q, qd, qdd, self.beta_hat, g.fv, g.lam, g.lambda_tn,
-                       g.sign_boundary, self.surface.geom, self.l1, self.l2)
-        hybrid_law(q, qd, q, qd, qdd, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f,
-                   self.surface.geom, self.l1, self.l2, 0.0, 0.0, 0.0, self.xi_hat, -1.0)
-        self.modifier.prime()
+        """Let the law load its compiled kernels (numba loads, or on a fresh checkout
+        compiles, a kernel on its first call; the run should not pay that mid-task). No
+        state changes."""
+        try:
+            self.law.prime()
+        except Exception as e:  # noqa: BLE001 - the law's code
+            raise PluginError(f"servo.law = {self.law_path!r}: prime() raised "
+                              f"{type(e).__name__}: {_one_line(e)}") from None
 
     def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
         if self.fault != FAULT_NONE:
@@ -156,3 +205,17 @@ class ServoCore:
             self.fault = FAULT_NONFINITE
         elif not (self._lim[0] <= q[0] <= self._lim[1] and self._lim[2] <= q[1] <= self._lim[3]):
             self.fault = FAULT_JOINT_LIMIT
+
+
+class _OutputError(Exception):
+    """A control law's output the servo must not use; the message says why."""
+
+
+def _one_line(e: BaseException) -> str:
+    return " ".join(str(e).split())
+
+
+def _describe(v: object) -> str:
+    if isinstance(v, np.ndarray):
+        return f"of shape {v.shape} {v.dtype}"
+    return f"of type {type(v).__name__}"

@@ -11,7 +11,7 @@ from numba import njit
 
 from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
 from shared.records import FORCE_FIELD, LAW_NAMES, TORQUE, to_ns
-from shared.telemetry import SERVO_EVENTS, SERVO_TICK, tick_rows
+from shared.telemetry import SERVO_EVENTS, SERVO_LAW, SERVO_TICK, law_rows, tick_rows
 
 Sink = Callable[[str, int, dict], None]
 
@@ -48,6 +48,9 @@ class ServoStage:
         self.field["sample_ns"] = -1
         self.period_ns = to_ns(cfg["servo"]["period_s"])
         self._f_nd = table["contact_force"].tolist()
+        # the law's own telemetry (/servo/law), if it declares any beyond the estimates
+        self.law_names = self.core.law_names
+        self.law_ticks: list[tuple] = []
 
     def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None,
              clock: Callable[[], int] | None = None) -> np.ndarray:
@@ -72,6 +75,8 @@ class ServoStage:
             tel["f_n"], tel["f_t"], self._f_nd[min(k, self.n - 1)],
             tel["sample_ns"], tel["window"], beta[0], beta[1], beta[2], tel["xi_hat"],
             tel["e_vfn"], tel["fault"]))
+        if tel["law_telemetry"] is not None:
+            self.law_ticks.append((tel["k"], t_k, *tel["law_telemetry"]))
         if tel["law"] != self.last_law:
             detail = LAW_NAMES[tel["law"]]
             if tel["fault"]:
@@ -90,3 +95,7 @@ class ServoStage:
             rows = tick_rows(self.ticks)
             self.ticks = []
             self.sink(SERVO_TICK.topic, int(rows["t_ns"][0]), rows)
+        if self.law_ticks:
+            rows = law_rows(self.law_names, self.law_ticks)
+            self.law_ticks = []
+            self.sink(SERVO_LAW.topic, int(rows["t_ns"][0]), rows)

@@ -8,11 +8,12 @@ import copy
 
 # What the host sets on the force DSP.
 FORCE_DSP_SETTINGS = ("rate_hz", "sync_with_servo", "phase_s", "filter", "block_length",
-                      "bias_samples")
+                      "filter_params", "bias_samples")
 
 
 def force_dsp_setup(cfg: dict) -> dict:
-    """The host's set-up command for the force DSP: rate, filter length and bias."""
+    """The host's set-up command for the force DSP: rate, filter (its name or import path,
+    length and parameters) and bias."""
     return {"cmd": "setup", **{k: cfg["force_dsp"][k] for k in FORCE_DSP_SETTINGS}}
 
 

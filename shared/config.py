@@ -137,10 +137,14 @@ _CHOICES: dict[str, frozenset[str]] = {
     "servo.control": frozenset({"transition", "direct"}),
     "servo.motion_law": frozenset({"adaptive", "computed-torque"}),
     "servo.tangential_model": frozenset({"against", "along"}),
-    "force_dsp.filter": frozenset({"none", "block"}),
-    "host.filter": frozenset({"none", "sliding", "variable"}),
     "impact.elbows": frozenset({"up", "down"}),
 }
+
+# Keys that name a plug-in class by import path "module.path:Name" (shared/plugins.py), or
+# one of the built-in names listed there. The form is checked here; the import, at start-up.
+_PLUGIN_KEYS = frozenset({"servo.law", "force_dsp.filter", "host.filter"})
+# Tables whose keys the plug-in named beside them declares (its Params), checked at start-up.
+_FREE_TABLES = frozenset({"servo.law_params", "force_dsp.filter_params", "host.filter_params"})
 
 # Lists whose length the user chooses; every other list keeps the default's length.
 _FREE_LENGTH = frozenset({"impact.speeds_mps", "impact.angles_deg", "impact.elbows",
@@ -199,7 +203,32 @@ def _coerce_scalar(where: str, key: str, default: Any, value: Any) -> Any:
     raise ConfigError(f"{where}: {key}: unsupported default type")  # pragma: no cover
 
 
+def _check_plugin(where: str, key: str, value: str) -> None:
+    from shared.plugins import BUILTIN_FILTERS, is_import_path
+
+    names = BUILTIN_FILTERS.get(key.split(".")[0], {}) if key != "servo.law" else {}
+    if value in names or is_import_path(value):
+        return
+    choices = (", ".join(sorted(names)) + " or ") if names else ""
+    raise ConfigError(f"{where}: {key}: expected {choices}an import path 'module.path:Name', "
+                      f"got {value!r}")
+
+
+def _free_value(where: str, key: str, value: Any) -> Any:
+    """A value of a plug-in's parameter table: a TOML scalar or a list of them."""
+    if isinstance(value, list):
+        return [_free_value(where, f"{key}[{i}]", v) for i, v in enumerate(value)]
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{where}: {key}: must be finite, got {value}")
+    if not isinstance(value, (bool, int, float, str)):
+        raise ConfigError(f"{where}: {key}: expected a number, boolean, string or list, got "
+                          f"{_type_name(value)}")
+    return value
+
+
 def _check_range(where: str, key: str, value: Any) -> None:
+    if key in _PLUGIN_KEYS:
+        _check_plugin(where, key, value)
     if key == "inject.events":
         for text in value:
             try:
@@ -262,6 +291,10 @@ def _merge(where: str, base: dict[str, Any], update: Mapping[str, Any], prefix: 
         if isinstance(base[k], dict):
             if not isinstance(v, dict):
                 raise ConfigError(f"{where}: {key}: expected a table, got {_type_name(v)}")
+            if key in _FREE_TABLES:
+                for name, item in v.items():
+                    base[k][name] = _free_value(where, f"{key}.{name}", item)
+                continue
             _merge(where, base[k], v, f"{key}.")
         else:
             value = _coerce(where, key, base[k], v)

@@ -32,16 +32,20 @@ class Channel:
     # batched: message field -> (row field, column of a vector field or None), if not 1:1
     columns: dict[str, tuple[str, int | None]] | None = None
     convert: Callable[[np.ndarray], dict] | None = None  # batched: rows -> message, if not
+    more: str | None = None  # the kind of further fields a run may add (None: no others)
 
     def schema(self) -> dict:
         def prop(kind: str) -> dict:
             return {"type": "array", "items": {"type": kind}} if self.batched else {"type": kind}
 
-        return {
+        out = {
             "type": "object", "title": self.topic, "description": self.description,
             "properties": {name: prop(kind) for name, kind in self.fields.items()},
             "required": list(self.fields),
         }
+        if self.more is not None:
+            out["additionalProperties"] = prop(self.more)
+        return out
 
     def message(self, rows: np.ndarray) -> dict:
         """A batched channel's message from its rows: one contiguous array per field."""
@@ -97,19 +101,35 @@ SERVO_EVENTS = Channel("/servo/events", "Law switches, impacts and faults", {
     "t_ns": _I, "kind": _S, "detail": _S,
 }, batched=False)
 
+def _columns(rows: np.ndarray) -> dict:
+    return {name: np.ascontiguousarray(rows[name]) for name in rows.dtype.names}
+
+
+# Its fields beyond k and t_ns are the ones the law declares (ServoLaw.telemetry, less the
+# estimates that /servo/tick carries), so its rows' layout is the run's (law_rows).
+SERVO_LAW = Channel("/servo/law", "The control law's own telemetry scalars, one row per "
+                    "tick, named as the law declares them", {"k": _I, "t_ns": _I},
+                    batched=True, convert=_columns, more=_N)
+
 RIG_FAULTS = Channel("/rig/faults", "What ended a run early: the processor and why "
                      "(written by the launcher, the recorder, as it stops the rig)", {
                          "t_ns": _I, "process": _S, "reason": _S,
                      }, batched=False)
 
 CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, SERVO_EVENTS,
-            RIG_FAULTS)
+            RIG_FAULTS, SERVO_LAW)
 BY_TOPIC = {c.topic: c for c in CHANNELS}
 
 
 def tick_rows(ticks: list[tuple]) -> np.ndarray:
     """/servo/tick rows from one tuple per tick, in SERVO_TICK's field order."""
     return np.array(ticks, SERVO_TICK.rows)
+
+
+def law_rows(names: tuple[str, ...], ticks: list[tuple]) -> np.ndarray:
+    """/servo/law rows from one (k, t_ns, *values) tuple per tick."""
+    return np.array(ticks, [("k", np.int64), ("t_ns", np.int64),
+                            *((n, np.float64) for n in names)])
 
 
 class Batcher:
@@ -128,7 +148,7 @@ class Batcher:
             self.emit(topic, t_ns, msg)
             return
         dt = BY_TOPIC[topic].rows
-        if msg.dtype is not dt and msg.dtype != dt:
+        if dt is not None and msg.dtype is not dt and msg.dtype != dt:
             raise TypeError(f"{topic} takes rows of {dt}, got {msg.dtype}")
         parts = self._parts.get(topic)
         if parts is None:

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 from force_dsp.core import ForceDspCore, sample_times_ns
-from host.filters import ForceFilter
+from host.filters import SlidingAverage, VariableSlidingAverage
 from host.forwarding import ForwarderCore
 from host.trajectory import TrajectoryError, generate
 from servo_dsp.supervisor import Supervisor
 from shared.config import load_config
+from shared.force_filter import HOST, FilterSetup, ForceSamples
 from shared.records import (
     CONSTRAINED,
     CONTACT,
@@ -24,26 +25,32 @@ from shared.records import (
 
 
 def _x(values):
-    v = np.zeros((len(values), 3))
+    v = np.zeros((len(values), 6))
     v[:, 0] = values
-    return v
+    n = len(values)
+    return ForceSamples(np.arange(n, dtype=np.int64), v, np.ones(n, np.int32))
+
+
+def _host_filter(cls, n):
+    return cls(FilterSetup("host.filters:" + cls.__name__, HOST, 2000.0, n, 5.0, None, {}))
 
 
 def test_sliding_average_is_the_mean_of_the_last_n():
-    f = ForceFilter("sliding", 4, 5.0)
-    out, w = f.run(_x([4.0, 8.0, 0.0, 4.0, 12.0]))
+    f = _host_filter(SlidingAverage, 4)
+    index, out, w = f.filter(_x([4.0, 8.0, 0.0, 4.0, 12.0]))
+    assert index.tolist() == [0, 1, 2, 3, 4]
     np.testing.assert_allclose(out[:, 0], [4.0, 6.0, 4.0, 4.0, 6.0])
     assert w.tolist() == [1, 2, 3, 4, 4]
 
 
 def test_variable_window_collapses_at_the_threshold_crossing_and_grows_back():
-    f = ForceFilter("variable", 4, 5.0)
-    out, w = f.run(_x([1.0, 1.0, 1.0, 1.0, 9.0, 9.0, 9.0, 9.0, 9.0]))
+    f = _host_filter(VariableSlidingAverage, 4)
+    _, out, w = f.filter(_x([1.0, 1.0, 1.0, 1.0, 9.0, 9.0, 9.0, 9.0, 9.0]))
     assert w.tolist() == [1, 2, 3, 4, 1, 2, 3, 4, 4]
     assert out[4, 0] == 9.0  # the crossing sample goes straight through
     assert out[3, 0] == 1.0 and out[8, 0] == 9.0
-    g = ForceFilter("sliding", 4, 5.0)
-    slow, _ = g.run(_x([1.0, 1.0, 1.0, 1.0, 9.0]))
+    g = _host_filter(SlidingAverage, 4)
+    _, slow, _ = g.filter(_x([1.0, 1.0, 1.0, 1.0, 9.0]))
     assert slow[4, 0] == 3.0  # mode 4 smears the same step over its window
 
 
