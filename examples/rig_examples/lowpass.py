@@ -1,0 +1,57 @@
+"""A first-order low-pass force filter on the host, as a plug-in ForceFilter: each record's
+wrench through y += a (x - y), a = 1 - exp(-2 pi f_c dt), dt the time since the previous
+record (so it holds its cut-off whatever the record rate). It takes the 30-40 Hz
+components of the sensor signal (SPEC.md section 1) down by 4-6 dB at f_c = 20 Hz, for a
+group delay of 1/(2 pi f_c) (8 ms): more smoothing than mode 4's 8-sample average at
+2 kHz (1.75 ms), and more delay."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.force_filter import HOST, FilteredForce, FilterSetup, ForceFilter, ForceSamples
+
+
+class FirstOrderLowPass(ForceFilter):
+    """y' = 2 pi f_c (x - y) per record, started at the first record."""
+
+    where = HOST
+
+    @dataclass(frozen=True)
+    class Params:
+        """host.filter_params."""
+
+        cutoff_hz: float = 20.0
+
+        def __post_init__(self) -> None:
+            if not self.cutoff_hz > 0:
+                raise ValueError("cutoff_hz must be > 0")
+
+    def __init__(self, setup: FilterSetup) -> None:
+        super().__init__(setup)
+        self.w = 2.0 * math.pi * setup.params.cutoff_hz
+        self.y: np.ndarray | None = None
+        self.last_ns = 0
+        # the moving-average length of the same group delay, logged as the field's window
+        self.equivalent = max(1, round(2.0 * setup.rate_hz / self.w + 1.0))
+
+    def filter(self, batch: ForceSamples) -> FilteredForce:
+        n = batch.wrench.shape[0]
+        out = np.empty((n, 6))
+        for i in range(n):
+            x = batch.wrench[i]
+            t = int(batch.sample_ns[i])
+            if self.y is None:
+                self.y = np.array(x, dtype=float)
+            else:
+                a = 1.0 - math.exp(-self.w * (t - self.last_ns) * 1e-9)
+                self.y += a * (x - self.y)
+            self.last_ns = t
+            out[i] = self.y
+        return FilteredForce(np.arange(n), out, np.full(n, self.equivalent, np.int32))
+
+    def group_delay_s(self) -> float:
+        return 1.0 / self.w
