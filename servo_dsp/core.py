@@ -23,6 +23,7 @@ FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
                "force over the sensor's safety limit", "rig fault", "control law error")
 _ZERO2 = np.zeros(2)
 _F64 = np.dtype(np.float64)
+_ARRAY, _TWO, isfinite = np.ndarray, (2,), math.isfinite
 _NO_ESTIMATES = [0.0] * len(ESTIMATES)
 
 
@@ -129,13 +130,42 @@ class ServoCore:
             except Exception as e:  # noqa: BLE001 - a law's failure is a safe stop
                 self._law_fault(f"raised {type(e).__name__}: {_one_line(e)}", k)
             else:
-                try:
-                    tau, law, q_d, qd_d, ev = self._accept(out, q_d, qd_d)
-                except _OutputError as r:
-                    self._law_fault(str(r), k)
-                except Exception as e:  # noqa: BLE001 - an output nothing can be made of
-                    self._law_fault(f"returned an output the servo cannot use "
-                                    f"({type(e).__name__}: {_one_line(e)})", k)
+                # the usual output, checked inline (a tick of Python is
+                # tens of microseconds); anything else takes the careful path
+                if type(out) is LawOutput:
+                    t, law, oq, oqd, oev, values = out
+                    fast = (type(t) is _ARRAY and t.shape == _TWO and t.dtype == _F64
+                            and isfinite(t[0]) and isfinite(t[1]) and law in LAW_KINDS
+                            and type(oq) is _ARRAY and oq.shape == _TWO and oq.dtype == _F64
+                            and type(oqd) is _ARRAY and oqd.shape == _TWO
+                            and oqd.dtype == _F64 and type(oev) is _ARRAY
+                            and oev.shape == _TWO and oev.dtype == _F64
+                            and self._est_direct and len(values) == self._n_telemetry)
+                else:
+                    fast = False
+                if fast:
+                    try:
+                        sum(values, 0.0)  # numbers, or the log could not hold them
+                        self._est = values
+                        if self._extra is not None:
+                            self._extra = [values[i] for i in self._extra_index]
+                    except Exception:  # noqa: BLE001 - the careful path says what
+                        fast = False
+                if fast:
+                    tau, q_d, qd_d, ev = t, oq, oqd, oev
+                    if law == TRANSITION and self._last_law != TRANSITION:
+                        self.impacts += 1
+                    self._last_law = law
+                else:
+                    try:
+                        tau, law, q_d, qd_d, ev = self._accept(out, q_d, qd_d)
+                    except _OutputError as r:
+                        law = STOPPED
+                        self._law_fault(str(r), k)
+                    except Exception as e:  # noqa: BLE001 - an output nothing can use
+                        law = STOPPED
+                        self._law_fault(f"returned an output the servo cannot use "
+                                        f"({type(e).__name__}: {_one_line(e)})", k)
         est = self._est
         return tau, {
             "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
