@@ -12,6 +12,7 @@ the tool frame. Turning it into world and constraint axes is the servo's job.
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -160,10 +161,18 @@ class ForceDspCore:
     def seq(self) -> int:
         return int(self._st[0])
 
-    def prime(self) -> None:
-        """Let the filter load what it calls (see ServoCore.prime)."""
-        if self.filter is not None:
-            self.filter.prime()
+    def prime(self, adc: Adc) -> None:
+        """Load the compiled program and the filter's kernels (see ServoCore.prime) on a
+        throw-away copy, biased, with batches of one sample (the wall clock's) and of
+        several. No state changes."""
+        spare = copy.deepcopy(self)
+        if spare.filter is not None:
+            spare.filter.prime()
+        spare.bias_v = np.zeros(6)
+        lines = AnalogLines(1e-4, 16)
+        lines.append(0, np.zeros((16, 7)))
+        for n in (1, 4):
+            spare.sample_and_process(lines, adc, np.arange(n, dtype=np.int64) * 100_000)
 
     def wrench(self, counts: np.ndarray, temperature: np.ndarray,
                saturated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -34,6 +34,11 @@ class ForceDspStage:
         self.held = np.zeros(0, FORCE_RECORD)
         self.sink = sink
 
+    def prime(self) -> None:
+        """Load the DSP's compiled kernels before the run (see ServoCore.prime)."""
+        self.core.prime(self.adc)
+        published(np.zeros(1, FORCE_RECORD), 0)
+
     def receive(self, rows: np.ndarray) -> None:
         """Analog-line rows from the plant (in step order)."""
         self.lines.append_lines(rows)

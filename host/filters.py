@@ -19,6 +19,7 @@ from numba import njit
 from shared.force_filter import HOST, FilteredForce, FilterSetup, ForceFilter, ForceSamples
 
 SLIDING, VARIABLE = 1, 2
+_output = FilteredForce._make
 
 
 @njit(cache=True)
@@ -78,7 +79,7 @@ class SlidingAverage(ForceFilter):
         out, windows = self._out[:m], self._windows[:m]
         _run(self._kind, self.n, self.threshold, batch.wrench, self.ring, self.state, out,
              windows)
-        return FilteredForce(self._index[:m], out, windows)
+        return _output((self._index[:m], out, windows))  # FilteredForce(...), faster
 
     def group_delay_s(self) -> float:
         """(n - 1)/2 sample periods (mode 5: at its full window)."""

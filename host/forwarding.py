@@ -7,11 +7,15 @@ servo's sample delay is measured end to end."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from numba import njit
 
 from shared.force_filter import HOST, ForceSamples, check_output, make_filter
-from shared.records import FORCE_FIELD, to_ns
+from shared.records import FORCE_FIELD, FORCE_RECORD, to_ns
+
+_samples = ForceSamples._make  # ForceSamples(...), a little faster per poll
 
 
 class ForwarderCore:
@@ -37,8 +41,8 @@ class ForwarderCore:
         if f is None:
             m = _forward(records, self.poll_ns, self.forward_ns, self.seq, out)
         else:
-            index, value, window = check_output(f, records.size, f.filter(ForceSamples(
-                records["sample_ns"], records["wrench"], records["count"])))
+            index, value, window = check_output(f, records.size, f.filter(_samples((
+                records["sample_ns"], records["wrench"], records["count"]))))
             m = _writes(records, index, value, window, self.poll_ns, self.forward_ns,
                         self.seq, out)
             if m < 0:
@@ -48,9 +52,16 @@ class ForwarderCore:
         return out[:m]
 
     def prime(self) -> None:
-        """Let the filter load what it calls (see ServoCore.prime)."""
-        if self.filter is not None:
-            self.filter.prime()
+        """Load the compiled forwarding path and the filter's kernels (see ServoCore.prime)
+        on a throw-away copy, with batches of one record (the wall clock's) and of several
+        (the lock-step clocks'). No state changes."""
+        spare = copy.deepcopy(self)
+        if spare.filter is not None:
+            spare.filter.prime()
+        for n in (1, 3):
+            records = np.zeros(n, FORCE_RECORD)
+            records["publish_ns"] = np.arange(n) * self.poll_ns
+            spare.forward(records)
 
 
 @njit(cache=True)

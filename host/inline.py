@@ -98,8 +98,8 @@ class InlineRig:
         spare = copy.deepcopy(self)
         spare.sink = lambda *_: None
         spare.servo.core.prime()
-        spare.dsp.core.prime()
-        spare.host.core.prime()
+        spare.dsp.prime()
+        spare.host.prime()
         spare.run(None, ticks=2)
 
     def run(self, progress: Callable[[int, int], None] | None = None,

@@ -23,6 +23,11 @@ class HostStage:
         self.held = np.zeros(0, FORCE_FIELD)
         self.sink = sink
 
+    def prime(self) -> None:
+        """Load the host's compiled kernels before the run (see ServoCore.prime)."""
+        self.core.prime()
+        landed(np.zeros(1, FORCE_FIELD), 0)
+
     def step(self, k: int, records: np.ndarray) -> np.ndarray:
         """Forward records; the field writes landed by t_k+1 (in order)."""
         if records.size:

@@ -11,18 +11,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from servo_dsp.law_api import ESTIMATES, LawInput, LawOutput, LawSetup, ServoLaw
+from servo_dsp.law_api import TICK_COLUMNS, LawInput, LawOutput, LawSetup, ServoLaw
 from servo_dsp.laws import Gains, hybrid_law, motion_law, transition_law
 from servo_dsp.modification import Modifier
 from servo_dsp.supervisor import Supervisor
+from shared.arm import forward_kinematics
 from shared.records import MOTION, TRANSITION
+
+_output = LawOutput._make  # LawOutput(tau, law, telemetry), a little faster per tick
 
 
 class CompleteTask(ServoLaw):
     """Unconstrained -> (first impact) transition -> (stable contact) constrained ->
     (plan leaves the surface) unconstrained, every cycle; or the direct switch."""
 
-    telemetry = ESTIMATES  # beta_hat (p1, p2, p3), xi_hat, e_vfn
+    # the desired row it tracked (modified after the impact), e_v and its estimates
+    telemetry = TICK_COLUMNS
 
     def __init__(self, setup: LawSetup) -> None:
         super().__init__(setup)
@@ -79,8 +83,9 @@ class CompleteTask(ServoLaw):
             self.e_vfn += self.period * e_fn
             if self.adapt_xi:
                 self.xi_hat += self.period * dxi
-        b = self.beta_hat
-        return LawOutput(tau, law, d.q, d.qd, ev, (b[0], b[1], b[2], self.xi_hat, self.e_vfn))
+        b, dq, dqd = self.beta_hat, d.q, d.qd
+        return _output((tau, law, (dq[0], dq[1], dqd[0], dqd[1], ev[0], ev[1], b[0], b[1],
+                                   b[2], self.xi_hat, self.e_vfn)))
 
     def prime(self) -> None:
         """Call every compiled kernel once on the first table row, with the desired rows
@@ -88,7 +93,7 @@ class CompleteTask(ServoLaw):
         trajectory's), so numba has loaded both before the run. No state changes."""
         t, g = self.table, self.gains
         q, qd = t["q"][0].copy(), t["qd"][0].copy()  # the resolver reading is writable
-        for rows in ((t["q"][0], t["qd"][0], t["qdd"][0]),
+        for rows in ((_read_only(t["q"][0]), _read_only(t["qd"][0]), _read_only(t["qdd"][0])),
                      (q, qd, t["qdd"][0].copy())):
             motion_law(q, qd, *rows, self.beta_hat, g.fv, g.lam, g.adapt)
             transition_law(q, qd, *rows, self.beta_hat, g.fv, g.lam, g.lambda_tn,
@@ -96,3 +101,12 @@ class CompleteTask(ServoLaw):
             hybrid_law(q, qd, *rows, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f,
                        self.surface.geom, self.l1, self.l2, 0.0, 0.0, 0.0, self.xi_hat, -1.0)
         self.modifier.prime()
+        forward_kinematics(q, self.l1, self.l2)  # where the impact locates the surface
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only view (the plan's rows are; a deep copy of the law, as a prime may run
+    on, would not be)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from servo_dsp.geometry import ServoSurface
-from servo_dsp.law_api import ESTIMATES, LAW_KINDS, LawInput, LawOutput, LawSetup, ServoLaw
+from servo_dsp.law_api import LAW_KINDS, TICK_COLUMNS, LawInput, LawOutput, LawSetup, ServoLaw
 from shared.plugins import PluginError, load_class, make_params
 from shared.records import STOPPED, TRANSITION, to_ns
 
@@ -23,8 +23,9 @@ FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
                "force over the sensor's safety limit", "rig fault", "control law error")
 _ZERO2 = np.zeros(2)
 _F64 = np.dtype(np.float64)
-_ARRAY, _TWO, isfinite = np.ndarray, (2,), math.isfinite
-_NO_ESTIMATES = [0.0] * len(ESTIMATES)
+_ARRAY, _TWO, isfinite, fsum = np.ndarray, (2,), math.isfinite, math.fsum
+_law_input = LawInput._make
+_N_COLUMNS = len(TICK_COLUMNS)
 
 
 @dataclass
@@ -64,13 +65,14 @@ class ServoCore:
         self._plan = list(zip(plan["q"], plan["qd"], plan["qdd"], strict=True))  # row views
         names = type(self.law).telemetry
         self._n_telemetry = len(names)
-        # the law's telemetry: the estimate columns of /servo/tick, the rest (law_names)
-        # for /servo/law
-        self._est_direct = tuple(names[:len(ESTIMATES)]) == ESTIMATES
-        self._est_index = [names.index(n) if n in names else -1 for n in ESTIMATES]
-        self._extra_index = [i for i, n in enumerate(names) if n not in ESTIMATES]
+        # the law's telemetry: the /servo/tick columns it names (TICK_COLUMNS), the rest
+        # (law_names) for /servo/law
+        direct = tuple(names[:_N_COLUMNS]) == TICK_COLUMNS
+        self._direct_len = len(names) if direct else -1  # the fast path's telemetry length
+        self._column_index = [names.index(n) if n in names else -1 for n in TICK_COLUMNS]
+        self._extra_index = [i for i, n in enumerate(names) if n not in TICK_COLUMNS]
         self.law_names = tuple(names[i] for i in self._extra_index)
-        self._est = _NO_ESTIMATES
+        self._est = [0.0] * 5  # beta1-3, xi_hat, e_vfn as last reported (held when stopped)
         self._extra = [0.0] * len(self.law_names) if self.law_names else None
         self._law_cycle = -1
         self._last_law = -1
@@ -124,48 +126,42 @@ class ServoCore:
                 if cycle != self._law_cycle:
                     self._law_cycle = cycle
                     self.law.new_cycle(cycle)
-                out = self.law.step(LawInput(
+                out = self.law.step(_law_input((  # LawInput(...), made faster
                     k, k * self.period, q, qd, q_d, qd_d, qdd_d, phase, cycle, f_n, f_t,
-                    self._force[k], (nx, ny), (tx, ty), inp.force, inp.force_sample_ns))
+                    self._force[k], (nx, ny), (tx, ty), inp.force, inp.force_sample_ns)))
             except Exception as e:  # noqa: BLE001 - a law's failure is a safe stop
                 self._law_fault(f"raised {type(e).__name__}: {_one_line(e)}", k)
             else:
-                # the usual output, checked inline (a tick of Python is
-                # tens of microseconds); anything else takes the careful path
+                # the usual output, checked inline (a tick of Python is tens of
+                # microseconds); anything else takes the careful path
+                cols = None
                 if type(out) is LawOutput:
-                    t, law, oq, oqd, oev, values = out
-                    fast = (type(t) is _ARRAY and t.shape == _TWO and t.dtype == _F64
+                    t, law, values = out
+                    if (type(t) is _ARRAY and t.shape == _TWO and t.dtype == _F64
                             and isfinite(t[0]) and isfinite(t[1]) and law in LAW_KINDS
-                            and type(oq) is _ARRAY and oq.shape == _TWO and oq.dtype == _F64
-                            and type(oqd) is _ARRAY and oqd.shape == _TWO
-                            and oqd.dtype == _F64 and type(oev) is _ARRAY
-                            and oev.shape == _TWO and oev.dtype == _F64
-                            and self._est_direct and len(values) == self._n_telemetry)
-                else:
-                    fast = False
-                if fast:
-                    try:
-                        sum(values, 0.0)  # numbers, or the log could not hold them
-                        self._est = values
-                        if self._extra is not None:
-                            self._extra = [values[i] for i in self._extra_index]
-                    except Exception:  # noqa: BLE001 - the careful path says what
-                        fast = False
-                if fast:
-                    tau, q_d, qd_d, ev = t, oq, oqd, oev
+                            and len(values) == self._direct_len):
+                        try:  # numbers, or the log could not hold them (fsum refuses
+                            fsum(values)  # inf - inf too: the careful path takes those)
+                            cols = values
+                        except Exception:  # noqa: BLE001 - the careful path says what
+                            pass
+                try:
+                    if cols is None:
+                        t, law, cols, values = self._accept(out, q_d, qd_d)
+                    tau = t
+                    q_d, qd_d, ev, self._est = cols[0:2], cols[2:4], cols[4:6], cols[6:11]
+                    if self._extra is not None:
+                        self._extra = [values[i] for i in self._extra_index]
                     if law == TRANSITION and self._last_law != TRANSITION:
                         self.impacts += 1
                     self._last_law = law
-                else:
-                    try:
-                        tau, law, q_d, qd_d, ev = self._accept(out, q_d, qd_d)
-                    except _OutputError as r:
-                        law = STOPPED
-                        self._law_fault(str(r), k)
-                    except Exception as e:  # noqa: BLE001 - an output nothing can use
-                        law = STOPPED
-                        self._law_fault(f"returned an output the servo cannot use "
-                                        f"({type(e).__name__}: {_one_line(e)})", k)
+                except _OutputError as r:
+                    law, tau, ev = STOPPED, _ZERO2, _ZERO2
+                    self._law_fault(str(r), k)
+                except Exception as e:  # noqa: BLE001 - an output nothing can use
+                    law, tau, ev = STOPPED, _ZERO2, _ZERO2
+                    self._law_fault(f"returned an output the servo cannot use "
+                                    f"({type(e).__name__}: {_one_line(e)})", k)
         est = self._est
         return tau, {
             "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
@@ -181,37 +177,28 @@ class ServoCore:
         self.fault_detail = f"{self.law_path} {what} at t={k * self.period:.3f} s"
 
     def _accept(self, out: object, q_d: np.ndarray, qd_d: np.ndarray) -> tuple:
-        """(tau, law, q_d, qd_d, e_v) of a law's output, its telemetry taken; _OutputError
-        (what is wrong, in words) if the servo must not use it."""
+        """(tau, law, the /servo/tick columns TICK_COLUMNS with the unreported ones filled
+        in, the telemetry as floats) of a law's output; _OutputError (what is wrong, in
+        words) if the servo must not use it."""
         if type(out) is not LawOutput:
             raise _OutputError(f"returned {type(out).__name__}, not a LawOutput")
-        tau, law, oq, oqd, ev, values = out
+        tau, law, values = out
         if not (type(tau) is np.ndarray and tau.shape == (2,) and tau.dtype == _F64):
-            raise _OutputError(f"returned a torque {_describe(tau)}, not a (2,) float64 array")
+            raise _OutputError(f"returned a torque {_describe(tau)}, not a (2,) float64 "
+                               "array")
         if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
             raise _OutputError(f"returned a non-finite torque ({float(tau[0])!r}, "
-                           f"{float(tau[1])!r})")
+                               f"{float(tau[1])!r})")
         if law not in LAW_KINDS:
-            raise _OutputError(f"returned law {law!r}, not MOTION, TRANSITION or CONSTRAINED")
-        for name, v in (("q_d", oq), ("qd_d", oqd), ("e_v", ev)):
-            if v is not None and not (type(v) is np.ndarray and v.shape == (2,)
-                                      and v.dtype == _F64):
-                raise _OutputError(f"returned {name} {_describe(v)}, not a (2,) float64 array")
+            raise _OutputError(f"returned law {law!r}, not MOTION, TRANSITION or "
+                               "CONSTRAINED")
         if len(values) != self._n_telemetry:
             raise _OutputError(f"returned {len(values)} telemetry values for the "
-                           f"{self._n_telemetry} it declares")
+                               f"{self._n_telemetry} it declares")
         values = [float(v) for v in values]
-        if self._est_direct:
-            self._est = values[:5]
-        else:
-            self._est = [values[i] if i >= 0 else 0.0 for i in self._est_index]
-        if self._extra is not None:
-            self._extra = [values[i] for i in self._extra_index]
-        if law == TRANSITION and self._last_law != TRANSITION:
-            self.impacts += 1
-        self._last_law = law
-        return (tau, law, q_d if oq is None else oq, qd_d if oqd is None else oqd,
-                _ZERO2 if ev is None else ev)
+        plan = (q_d[0], q_d[1], qd_d[0], qd_d[1], 0.0, 0.0, *self._est)
+        cols = [values[i] if i >= 0 else plan[j] for j, i in enumerate(self._column_index)]
+        return tau, law, cols, values
 
     def prime(self) -> None:
         """Let the law load its compiled kernels (numba loads, or on a fresh checkout

@@ -11,8 +11,10 @@ servo's safe stop: fault "control law error", zero torque from then on, and the 
 detail names the law's import path and what it did.
 
 Declared inputs and outputs (Drake's style): LawInput lists every input by name, LawOutput
-every output; a law declares the names of its own telemetry scalars in ``telemetry`` and
-its parameters in ``Params`` (a dataclass, filled from the config table servo.law_params).
+every output; a law declares the names of its telemetry scalars in ``telemetry`` (those
+named like a /servo/tick column, TICK_COLUMNS, fill that column; the others are logged on
+/servo/law) and its parameters in ``Params`` (a dataclass, filled from the config table
+servo.law_params).
 """
 
 from __future__ import annotations
@@ -27,9 +29,12 @@ import numpy as np
 from servo_dsp.geometry import ServoSurface
 from shared.records import CONSTRAINED, MOTION, TRANSITION
 
-# The /servo/tick columns for the thesis's estimates: a law that declares telemetry of
-# these names fills them (0 otherwise); its other telemetry goes to /servo/law.
-ESTIMATES = ("beta1", "beta2", "beta3", "xi_hat", "e_vfn")
+# The /servo/tick columns a law reports by naming them in its telemetry: the desired
+# position and velocity it tracked (the plan's row if it does not say), its velocity
+# error e_v (0 if not) and the thesis's estimates beta_hat, xi_hat and the force error
+# integral e_vfn (0 if not). Its other telemetry goes to /servo/law.
+TICK_COLUMNS = ("q1_d", "q2_d", "qd1_d", "qd2_d", "ev1", "ev2", "beta1", "beta2", "beta3",
+                "xi_hat", "e_vfn")
 # What LawOutput.law may say: the kind of law that made the torque (the summary's phases
 # and /servo/events follow it).
 LAW_KINDS = (MOTION, TRANSITION, CONSTRAINED)
@@ -80,10 +85,7 @@ class LawOutput(NamedTuple):
 
     tau: np.ndarray                     # (2,) float64 joint torques, N m: required
     law: int = MOTION                   # MOTION, TRANSITION or CONSTRAINED (LAW_KINDS)
-    q_d: np.ndarray | None = None       # (2,) the position it tracked (None: the plan's)
-    qd_d: np.ndarray | None = None      # (2,) the velocity it tracked (None: the plan's)
-    e_v: np.ndarray | None = None       # (2,) its velocity error, rad/s (None: zeros)
-    telemetry: tuple[float, ...] = ()   # one value per name in the law's `telemetry`
+    telemetry: tuple[float, ...] = ()   # one number per name in the law's `telemetry`
 
 
 class ServoLaw(ABC):
@@ -97,7 +99,8 @@ class ServoLaw(ABC):
     # The law's parameters: a dataclass whose fields (with types and defaults) are the
     # keys servo.law_params may set; None: the law takes none.
     Params: ClassVar[type | None] = None
-    # Names of the scalars each LawOutput.telemetry reports, in order (logged per tick).
+    # Names of the scalars each LawOutput.telemetry reports, in order (logged per tick;
+    # names in TICK_COLUMNS fill those /servo/tick columns).
     telemetry: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, setup: LawSetup) -> None:

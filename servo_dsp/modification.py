@@ -18,7 +18,7 @@ delta the stand-off of the tip from the believed surface at the impact:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,8 +26,7 @@ from servo_dsp.geometry import ServoSurface, smoothstep5, surface_to_joint
 from shared.records import APPROACH, CONTACT, LEAVE, RETURN
 
 
-@dataclass(frozen=True)
-class Desired:
+class Desired(NamedTuple):
     """One row of the (possibly modified) desired trajectory, joint space."""
 
     q: np.ndarray
@@ -43,6 +42,8 @@ class Modifier:
         # per-row lookups as Python lists (same float64 values, no numpy scalar per tick)
         self._phase = table["phase"].tolist()
         self._surf = table["surf"].tolist()
+        self._plan = [Desired(*row) for row in zip(table["q"], table["qd"], table["qdd"],
+                                                    strict=True)]
         self.transition_depth = depth
         self.depth = depth
         self.surface = surface
@@ -89,7 +90,7 @@ class Modifier:
     def desired(self, k: int) -> Desired:
         """Row k of the plan, modified if an impact has located the surface."""
         t = self.table
-        plan = Desired(t["q"][k], t["qd"][k], t["qdd"][k])
+        plan = self._plan[k]
         if not self.active:
             return plan
         phase = self._phase[k]

@@ -14,16 +14,19 @@ segment A-B, the unconstrained law elsewhere, contact events ignored.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from shared.records import APPROACH, CONSTRAINED, CONTACT, LEAVE, MOTION, RETURN, TRANSITION
 
 
-@dataclass
-class Decision:
+class Decision(NamedTuple):
     law: int
     impact: bool = False  # this tick detected the cycle's first impact
     settled: bool = False  # this tick declared stable contact
+
+
+# the decisions of ticks without an event, made once (a tick of Python is tens of us)
+_PLAIN = {law: Decision(law) for law in (MOTION, TRANSITION, CONSTRAINED)}
 
 
 class Supervisor:
@@ -46,10 +49,10 @@ class Supervisor:
             self._above = 0
         if self.direct:
             self.law = CONSTRAINED if phase == CONTACT else MOTION
-            return Decision(self.law)
+            return _PLAIN[self.law]
         if phase in (LEAVE, RETURN):
             self.law = MOTION
-            return Decision(self.law)
+            return _PLAIN[MOTION]
         if self.law == MOTION and phase in (APPROACH, CONTACT) and f_n > self.impact_N:
             self.law = TRANSITION
             self._above = 0
@@ -58,7 +61,7 @@ class Supervisor:
         if self.law == TRANSITION and self._count(f_n) >= self.stable_ticks:
             self.law = CONSTRAINED
             return Decision(self.law, settled=True)
-        return Decision(self.law)
+        return _PLAIN[self.law]
 
     def _count(self, f_n: float) -> int:
         self._above = self._above + 1 if f_n > self.stable_N else 0

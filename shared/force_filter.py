@@ -124,6 +124,8 @@ def make_filter(cfg: Mapping[str, Any], where: str) -> ForceFilter | None:
 _I64 = np.dtype(np.int64)
 _F64 = np.dtype(np.float64)
 _I32 = np.dtype(np.int32)
+_ARRAY = np.ndarray
+_HOST_COLUMNS = {HOST: 3, FORCE_DSP: 6}  # the host forwards Fx, Fy, Fz: 3 columns will do
 
 
 def check_output(f: ForceFilter, n: int, out: object
@@ -134,25 +136,36 @@ def check_output(f: ForceFilter, n: int, out: object
     it). That the index increases within 0..n-1 is checked where it is used (compiled)."""
     if type(out) is FilteredForce:
         index, wrench, window = out
-        if (type(index) is np.ndarray and type(wrench) is np.ndarray
-                and type(window) is np.ndarray and index.ndim == 1 and wrench.ndim == 2):
-            m = index.shape[0]
-            c = wrench.shape[1]
-            if (m <= n and window.shape == index.shape and wrench.shape[0] == m
-                    and (c == 6 or (c == 3 and f.setup.where == HOST))):
-                if index.dtype is not _I64 and index.dtype.kind in "iu":
-                    index = index.astype(_I64)
-                if wrench.dtype is not _F64 and wrench.dtype.kind in "fiu":
-                    wrench = wrench.astype(_F64)
-                if window.dtype is not _I32 and window.dtype.kind in "iu":
-                    window = window.astype(_I32)
-                if index.dtype is _I64 and wrench.dtype is _F64 and window.dtype is _I32:
-                    return index, wrench, window
-        cols = "6" if f.setup.where == FORCE_DSP else "3 or 6"
-        raise RuntimeError(
-            f"{f.setup.where}.filter {f.setup.path} returned index, wrench, window of "
-            f"shapes {getattr(index, 'shape', None)}, {getattr(wrench, 'shape', None)}, "
-            f"{getattr(window, 'shape', None)} for {n} samples; expected integer (m,), "
-            f"float (m, {cols}), integer (m,) arrays with m <= {n}")
+        if (type(index) is _ARRAY and type(wrench) is _ARRAY and type(window) is _ARRAY
+                and index.dtype is _I64 and wrench.dtype is _F64 and window.dtype is _I32):
+            shape, m = wrench.shape, index.shape[0]  # the usual output: checked quickly
+            if (wrench.ndim == 2 and index.ndim == 1 and window.ndim == 1 and m <= n
+                    and shape[0] == m and window.shape[0] == m
+                    and (shape[1] == 6 or shape[1] == _HOST_COLUMNS[f.setup.where])):
+                return index, wrench, window
+        return _check_slowly(f, n, index, wrench, window)
     raise RuntimeError(f"{f.setup.where}.filter {f.setup.path} returned "
                        f"{type(out).__name__}, not a FilteredForce")
+
+
+def _check_slowly(f: ForceFilter, n: int, index: Any, wrench: Any, window: Any
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """check_output for arrays of other integer or float types (converted) or a bad output
+    (a RuntimeError that says what is wrong)."""
+    if (type(index) is _ARRAY and type(wrench) is _ARRAY and type(window) is _ARRAY
+            and index.ndim == 1 and wrench.ndim == 2 and window.ndim == 1):
+        m, c = index.shape[0], wrench.shape[1]
+        if (m <= n and window.shape[0] == m and wrench.shape[0] == m
+                and (c == 6 or c == _HOST_COLUMNS[f.setup.where])
+                and index.dtype.kind in "iu" and window.dtype.kind in "iu"
+                and wrench.dtype.kind in "fiu"):
+            return index.astype(_I64), wrench.astype(_F64), window.astype(_I32)
+    cols = "6" if f.setup.where == FORCE_DSP else "3 or 6"
+    raise RuntimeError(
+        f"{f.setup.where}.filter {f.setup.path} returned index, wrench, window of "
+        f"{_what(index)}, {_what(wrench)}, {_what(window)} for {n} samples; expected "
+        f"integer (m,), float (m, {cols}), integer (m,) arrays with m <= {n}")
+
+
+def _what(v: Any) -> str:
+    return f"{v.shape} {v.dtype}" if isinstance(v, np.ndarray) else type(v).__name__

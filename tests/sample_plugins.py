@@ -65,7 +65,8 @@ class ListTorqueLaw(CompleteTask):
 class TextTelemetryLaw(CompleteTask):
     def step(self, inp: LawInput) -> LawOutput:
         out = super().step(inp)
-        return out._replace(telemetry=("high",) * 5) if inp.t >= FAIL_AT_S else out
+        bad = ("high",) * len(out.telemetry)
+        return out._replace(telemetry=bad) if inp.t >= FAIL_AT_S else out
 
 
 class NotALaw:

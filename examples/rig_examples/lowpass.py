@@ -1,9 +1,10 @@
 """A first-order low-pass force filter on the host, as a plug-in ForceFilter: each record's
-wrench through y += a (x - y), a = 1 - exp(-2 pi f_c dt), dt the time since the previous
-record (so it holds its cut-off whatever the record rate). It takes the 30-40 Hz
+force through y += a (x - y), a = 1 - exp(-2 pi f_c dt), dt the time since the previous
+record (so it keeps its cut-off whatever the record rate). It takes the 30-40 Hz
 components of the sensor signal (SPEC.md section 1) down by 4-6 dB at f_c = 20 Hz, for a
 group delay of 1/(2 pi f_c) (8 ms): more smoothing than mode 4's 8-sample average at
-2 kHz (1.75 ms), and more delay."""
+2 kHz (1.75 ms), and more delay. It filters Fx, Fy, Fz, the columns the host forwards,
+in plain Python floats."""
 
 from __future__ import annotations
 
@@ -33,25 +34,27 @@ class FirstOrderLowPass(ForceFilter):
     def __init__(self, setup: FilterSetup) -> None:
         super().__init__(setup)
         self.w = 2.0 * math.pi * setup.params.cutoff_hz
-        self.y: np.ndarray | None = None
+        self.y: list[float] | None = None  # Fx, Fy, Fz
         self.last_ns = 0
         # the moving-average length of the same group delay, logged as the field's window
         self.equivalent = max(1, round(2.0 * setup.rate_hz / self.w + 1.0))
 
     def filter(self, batch: ForceSamples) -> FilteredForce:
         n = batch.wrench.shape[0]
-        out = np.empty((n, 6))
-        for i in range(n):
-            x = batch.wrench[i]
-            t = int(batch.sample_ns[i])
-            if self.y is None:
-                self.y = np.array(x, dtype=float)
+        out = []
+        y = self.y
+        for t, x in zip(batch.sample_ns.tolist(), batch.wrench[:, :3].tolist(), strict=True):
+            if y is None:
+                y = x
             else:
                 a = 1.0 - math.exp(-self.w * (t - self.last_ns) * 1e-9)
-                self.y += a * (x - self.y)
+                y = [y[0] + a * (x[0] - y[0]), y[1] + a * (x[1] - y[1]),
+                     y[2] + a * (x[2] - y[2])]
             self.last_ns = t
-            out[i] = self.y
-        return FilteredForce(np.arange(n), out, np.full(n, self.equivalent, np.int32))
+            out.append(y)
+        self.y = y
+        return FilteredForce(np.arange(n), np.array(out).reshape(n, 3),
+                             np.full(n, self.equivalent, np.int32))
 
     def group_delay_s(self) -> float:
         return 1.0 / self.w
