@@ -205,7 +205,8 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
     faults = sorted({int(x) for x in tick["fault"] if x})
     return {
         "experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
-        "control": cfg["servo"]["control"], "clock": cfg["run"]["clock"],
+        "control": cfg["servo"]["control"], "law": cfg["servo"]["law"],
+        "clock": cfg["run"]["clock"],
         "zeta_m": cfg["plant"]["wall"]["zeta_m"], "seed": cfg["run"]["seed"],
         "sim_time_s": sim, "wall_time_s": wall, "startup_s": facts.get("startup_s"),
         "realtime_factor": sim / wall if wall > 0 else None,
