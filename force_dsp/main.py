@@ -3,7 +3,11 @@
 Virtual clock, per tick k: wait for the analog lines up to t_k+1, sample and process,
 publish the records finished by t_k+1, advance the watermark.
 Wall clock, per sample instant t_s of its own schedule (its interrupt): sample the lines
-at t_s, process, publish the record the moment it is done and ring the host."""
+at t_s, process, publish the record the moment it is done and ring the host.
+
+Injected faults (shared/inject.py) corrupt the records it publishes: nan a record's
+forces, overrange a force far over the sensor's safety limit (flagged, as the DSP's check
+would), flood the force ring."""
 
 from __future__ import annotations
 
@@ -14,7 +18,9 @@ import numpy as np
 from force_dsp.stage import ForceDspStage
 from shared.commands import apply_force_dsp_setup
 from shared.dpram import RingReader, wait_until
+from shared.inject import Injector, flood, spoil
 from shared.process import WAIT_S, Peer, RunSpec
+from shared.records import FLAG_OVER_LIMIT
 
 # The wall clock's DSP waits this long between looks when the plant has not yet
 # integrated up to a sample instant (the plant is late: counted in its own misses).
@@ -28,10 +34,37 @@ def main(spec: RunSpec) -> None:
     cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer))
     stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
                           history_s=_WALL_HISTORY_S if peer.wall else 0.0)
-    start = peer.ready()
-    timing = _run_wall(spec, peer, stage, start) if peer.wall else _run_virtual(spec, peer,
-                                                                               stage)
+    out = _Records(peer, Injector(cfg, "force_dsp", peer.sink),
+                   2.0 * cfg["force_dsp"]["safety_limit_N"])
+    with peer.supervised():
+        start = peer.ready()
+        timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
+            _run_virtual(spec, peer, stage, out)
     peer.finish(timing)
+
+
+class _Records:
+    """The force ring as the DSP writes it, where injected faults corrupt records."""
+
+    def __init__(self, peer: Peer, injector: Injector, overrange_n: float) -> None:
+        self.ring = peer.boards["force"].records
+        self.injector = injector
+        self.overrange_n = overrange_n
+        self.pending: tuple[str, ...] = ()
+
+    def write(self, t_ns: int, records: np.ndarray) -> None:
+        self.pending += self.injector.fire(t_ns)
+        if not records.size:
+            return
+        for a in self.pending:
+            if a in ("nan", "overrange"):
+                records = spoil(records, "wrench", a, self.overrange_n)
+                if a == "overrange":
+                    records["flags"] |= FLAG_OVER_LIMIT
+        self.ring.write(records)
+        if "flood" in self.pending:
+            flood(self.ring, records)
+        self.pending = ()
 
 
 def _setup_command(peer: Peer) -> dict:
@@ -43,25 +76,25 @@ def _setup_command(peer: Peer) -> dict:
     return got[0]
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage) -> None:
-    analog, force = peer.boards["analog"], peer.boards["force"]
+def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: _Records) -> None:
+    analog = peer.boards["analog"]
     lines = RingReader(analog.lines)
     for k in range(spec.n_ticks):
         # the plant has integrated to t_k+1; it is computing once the torque of k is out
         peer.wait("plant", k + 1, lambda k=k: peer.watermark("servo_dsp") > k)
         rows = lines.read()
         if lines.lost:
-            raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows")
+            raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows by tick {k} "
+                               "(ring overrun)")
         stage.receive(rows)
-        records = stage.step(k)
-        if records.size:
-            force.records.write(records)
+        out.write((k + 1) * stage.T, stage.step(k))
         peer.publish(k + 1, "host", "servo_dsp")
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> dict:
-    analog, force = peer.boards["analog"], peer.boards["force"]
+def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: _Records, start: int
+              ) -> dict:
+    analog = peer.boards["analog"]
     lines = RingReader(analog.lines)
     pacer = peer.pacer(start)
     schedule = stage.schedule
@@ -84,11 +117,12 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, start: int) -> di
             time.sleep(_PLANT_POLL_S)
             stage.receive(lines.read())
         recs = stage.sample(np.array([t_s], np.int64), clock=pacer.now)
+        out.write(t_s, recs)  # sync: the ring's head moves after the slot is whole
         if recs.size:
-            force.records.write(recs)  # sync: the ring's head moves after the slot is whole
             host_bell.ring()
         nxt = int(schedule[i + 1]) if i + 1 < schedule.size else t_s + T
         pacer.finished(nxt)
         peer.keep_alive(t_s)
+    peer.publish(spec.n_ticks)  # every record of the run is out: the host drains and stops
     # lines overwritten before the DSP read them: it was far behind, and said so above
     return {**pacer.report(), "dropped_samples": dropped, "lost_records": lines.lost}

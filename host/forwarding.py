@@ -66,11 +66,14 @@ def landed(writes: np.ndarray, t_ns: int) -> int:
 @njit(cache=True)
 def _writes(records: np.ndarray, value: np.ndarray, window: np.ndarray, poll_ns: int,
             forward_ns: int, seq0: int, out: np.ndarray) -> int:
-    """One write per poll that found records: the newest record's filtered value, written
-    forward_ns after the poll (the first poll at or after its publication)."""
+    """One write per poll that found records: the newest record's filtered value and the
+    flags of all of them, written forward_ns after the poll (the first poll at or after
+    its publication)."""
     m = 0
     n = records.shape[0]
+    flags = np.uint32(0)  # every flag raised since the last write: none is lost
     for i in range(n):
+        flags |= records[i].flags
         poll = -(-records[i].publish_ns // poll_ns) * poll_ns
         if i + 1 < n:
             nxt = -(-records[i + 1].publish_ns // poll_ns) * poll_ns
@@ -82,6 +85,7 @@ def _writes(records: np.ndarray, value: np.ndarray, window: np.ndarray, poll_ns:
         for j in range(3):
             out[m].force[j] = value[i, j]
         out[m].window = window[i]
-        out[m].flags = records[i].flags
+        out[m].flags = flags
+        flags = np.uint32(0)
         m += 1
     return m

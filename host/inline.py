@@ -23,13 +23,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 from force_dsp.stage import ForceDspStage
+from host.faults import RigFaultError
 from host.stage import HostStage
 from host.trajectory import generate
 from plant.stage import PlantStage
 from servo_dsp.stage import ServoStage
 from shared.config import ConfigError
 from shared.records import to_ns
-from shared.telemetry import Batcher
+from shared.telemetry import RIG_FAULTS, Batcher
 
 Sink = Callable[[str, int, dict], None]
 
@@ -108,8 +109,12 @@ class InlineRig:
         resolver, rows = self.plant.initial()
         self.dsp.receive(rows)
         field = None
+        core = self.servo.core
         for k in range(n_ticks):
             torque = self.servo.step(k, resolver, field)             # 1. servo, at t_k
+            if core.stopped(k):  # a safe stop has held zero torque long enough
+                n_ticks = k + 1
+                break
             resolver, rows = self.plant.step(k, torque["tau"][0])    # 2. plant to t_k+1
             self.dsp.receive(rows)
             records = self.dsp.step(k)                               # 3. force DSP
@@ -121,7 +126,8 @@ class InlineRig:
         T = self.cfg["servo"]["period_s"]
         p = self.plant.plant
         return {"loop_time_s": time.perf_counter() - wall0, "sim_time_s": n_ticks * T,
-                "saturated_steps": p.saturated_steps, "impacts": self.servo.core.impacts}
+                "saturated_steps": p.saturated_steps, "impacts": core.impacts,
+                "counters": self.servo.counters(), "fault": core.fault_detail or None}
 
 
 def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None
@@ -129,6 +135,9 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts)."""
     from shared.recorder import Recorder
 
+    if cfg["inject"]["events"]:
+        raise ConfigError("inject.events: fault injection needs the four processes; use "
+                          "--clock virtual or --clock wall")
     wall0 = time.perf_counter()
     messages: dict[str, list[tuple[int, dict]]] = {}
     rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
@@ -145,9 +154,15 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
         startup = time.perf_counter() - wall0
         facts = rig.run(progress)
         sink.flush()
+        if facts["fault"]:
+            t_ns = to_ns(facts["sim_time_s"])
+            emit(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": "servo_dsp",
+                                          "reason": f"safe stop: {facts['fault']}"})
     finally:
         if rec is not None:
             rec.close()
+    if facts["fault"]:
+        raise RigFaultError("servo_dsp", f"servo_dsp safe stop: {facts['fault']}")
     # start-up: planning, building the cores and loading their compiled kernels; wall
     # time: the run itself, from the first tick to the finished log
     facts["startup_s"] = startup

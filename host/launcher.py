@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from force_dsp.main import main as force_dsp_main
+from host.faults import RigFaultError
 from host.inline import check_timing, run_ticks, table_of
 from host.main import main as host_main
 from host.trajectory import generate
@@ -35,18 +36,24 @@ from shared.telemetry import RIG_FAULTS
 _CTX = mp.get_context("fork")
 
 
-class RigFaultError(RuntimeError):
-    """A processor died or stopped answering; the message names it."""
-
-    def __init__(self, process: str, message: str) -> None:
-        super().__init__(message)
-        self.process = process
+# Once the run is aborted the processors get this long to hand over their telemetry and
+# exit (they see the abort flag within a servo period); any still there is killed.
+STOP_S = 2.0
+# How long Ctrl-C waits for the servo's e-stop to show in the log before stopping the rig.
+ESTOP_WAIT_S = 1.0
 
 
 def run_processes(cfg: dict, out_dir: Path | None,
                   progress: Callable[[int, int], None] | None = None) -> tuple[dict, dict]:
     """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
-    facts) like host.inline.run_inline."""
+    facts) like host.inline.run_inline.
+
+    Supervision, and its bounds: a processor that dies is noticed within the recorder's
+    poll (a few ms); one that hangs, when its heartbeat has stood still for run.watchdog_s
+    (or run.dsp_watchdog_s for a DSP, through the host's executive); a safe stop, when
+    the servo says so. Then the abort flag goes up, the servo (if alive) sends zero torque
+    within a servo period, the rest stop within STOP_S (or are killed), the log is
+    finished with a /rig/faults event naming the processor, and every board is unlinked."""
     from shared.recorder import Recorder
 
     wall0 = time.perf_counter()
@@ -58,8 +65,9 @@ def run_processes(cfg: dict, out_dir: Path | None,
     token = f"rig{os.getpid()}_{secrets.token_hex(4)}"
     boards: dict[str, Board] = {}
     procs: dict[str, mp.Process] = {}
-    messages: dict[str, list[tuple[int, dict]]] = {}
     rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
+    log = _Log(rec)
+    bells: dict[str, Doorbell] = {}
     try:
         for name, parts in lay.items():
             boards[name] = Board.create(f"{token}_{name}", parts)
@@ -78,10 +86,13 @@ def run_processes(cfg: dict, out_dir: Path | None,
             procs[name].start()
         tel = boards["telemetry"]
         clock = boards["clock"]
-        dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"])
+        log.boxes = [(p, getattr(tel, p)) for p in PROCESSORS]
+        dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"], cfg["run"]["dsp_watchdog_s"],
+                        log)
         # The handshake: every processor attached, built and ready before time starts.
         while not all(int(getattr(clock, f"hb_{p}").read()[0]) > 0 for p in PROCESSORS):
-            dog.check(set())
+            log.pump()
+            dog.check()
             wait_until(lambda: False, 0.005, bell=bells["recorder"])
         startup = time.perf_counter() - wall0
         t_run = time.perf_counter()
@@ -89,28 +100,31 @@ def run_processes(cfg: dict, out_dir: Path | None,
         clock.start_ns.write(np.int64(time.monotonic_ns() + int(delay * 1e9)))
         for p in PROCESSORS:
             bells[p].ring()
-        done: set[str] = set()
-        last: dict[str, dict] = {}
         memory = _MemorySampler(procs)
-        while len(done) < len(PROCESSORS):
-            got_any = False
-            for p in PROCESSORS:
-                for topic, t_ns, msg in getattr(tel, p).receive():
-                    got_any = True
-                    if topic == "done":
-                        done.add(p)
-                        last[p] = msg
-                        continue
-                    messages.setdefault(topic, []).append((t_ns, msg))
-                    if rec is not None:
-                        rec.write(topic, t_ns, msg)
-            dog.check(done)
-            if not done:
-                memory.sample(int(clock.wm_servo_dsp.read()[0]) / max(1, n_ticks))
-            if progress is not None:
-                progress(int(clock.wm_servo_dsp.read()[0]), n_ticks)
-            if not got_any:
-                wait_until(lambda: False, 0.002, bell=bells["recorder"])
+        try:
+            while len(log.done) < len(PROCESSORS):
+                got_any = log.pump()
+                dog.check()
+                if not log.done:
+                    memory.sample(int(clock.wm_servo_dsp.read()[0]) / max(1, n_ticks))
+                if progress is not None:
+                    progress(int(clock.wm_servo_dsp.read()[0]), n_ticks)
+                if not got_any:
+                    wait_until(lambda: False, 0.002, bell=bells["recorder"])
+        except KeyboardInterrupt:
+            # the operator's e-stop: the host relays it to the servo, which trips and
+            # logs its safe stop; then the rig is stopped like any other
+            clock.estop_request.write(np.int64(1))
+            give_up = time.monotonic() + ESTOP_WAIT_S
+            while "servo_dsp" not in log.done and procs["servo_dsp"].exitcode is None \
+                    and time.monotonic() < give_up:
+                try:
+                    got = log.pump()
+                except RigFaultError:  # the servo's safe stop, as asked
+                    break
+                if not got:
+                    wait_until(lambda: False, 0.002, bell=bells["recorder"])
+            raise
         for p, proc in procs.items():
             proc.join(10)
             if proc.exitcode != 0:
@@ -118,20 +132,22 @@ def run_processes(cfg: dict, out_dir: Path | None,
         loop = time.perf_counter() - t_run
     except BaseException as e:
         if "clock" in boards:
-            boards["clock"].abort.write(np.int64(1))
-        if rec is not None and "clock" in boards:
+            clock = boards["clock"]
+            if isinstance(e, RigFaultError) and e.process in PROCESSORS:
+                clock.faulted.write(np.int64(PROCESSORS.index(e.process) + 1))
+            clock.abort.write(np.int64(1))  # sync: every processor stops on it
+            for bell in bells.values():
+                bell.ring()
+            _stop(procs, log)
             # the log says what ended the run, at the rig time the servo had reached
-            t_ns = int(boards["clock"].wm_servo_dsp.read()[0]) * to_ns(cfg["servo"]["period_s"])
+            t_ns = int(clock.wm_servo_dsp.read()[0]) * to_ns(cfg["servo"]["period_s"])
             who = e.process if isinstance(e, RigFaultError) else "launcher"
             why = (str(e) if isinstance(e, RigFaultError)
                    else "interrupted (SIGINT)" if isinstance(e, KeyboardInterrupt)
                    else f"{type(e).__name__}: {e}")
-            rec.write(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": who, "reason": why})
-        for proc in procs.values():
-            proc.join(2)
-            if proc.is_alive():
-                proc.kill()
-                proc.join(2)
+            log.write(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": who, "reason": why})
+        else:
+            _stop(procs, log)
         raise
     finally:
         if rec is not None:
@@ -140,19 +156,84 @@ def run_processes(cfg: dict, out_dir: Path | None,
             b.close()
             b.unlink()
     wall = time.perf_counter() - wall0 - startup
+    last = log.done
     timing = {p: m["timing"] for p, m in last.items() if m.get("timing")}
+    counters: dict[str, int] = {}
+    for m in last.values():
+        for key, n in (m.get("counters") or {}).items():
+            counters[key] = counters.get(key, 0) + n
     facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg["servo"]["period_s"],
              "startup_s": startup, "wall_time_s": wall, "trajectory": traj,
              "saturated_steps": None, "impacts": None,
              "peak_rss_mb": {**{p: m["peak_rss_mb"] for p, m in last.items()},
                              "launcher": peak_rss_mib()},
-             "pss_mb": memory.peak}
+             "pss_mb": memory.peak, "counters": counters, "timing": timing}
     if timing:
         facts["lateness_s"] = {p: t["lateness_s"] for p, t in timing.items()}
         facts["deadline_misses"] = {p: t["deadline_misses"] for p, t in timing.items()}
         facts["lost_records"] = sum(t.get("lost_records", 0) for t in timing.values())
         facts["dropped_samples"] = sum(t.get("dropped_samples", 0) for t in timing.values())
-    return messages, facts
+        facts["stale_resolver_reads"] = sum(t.get("stale_resolver_reads", 0)
+                                            for t in timing.values())
+    return log.messages, facts
+
+
+class _Log:
+    """The recorder's side of the telemetry mailboxes: every message into the MCAP and
+    into memory (for the summary), and each processor's last word: "done" (with a safe
+    stop's reason, if any), "error" (why it failed) or "aborted"."""
+
+    def __init__(self, rec) -> None:  # noqa: ANN001 - a shared.recorder.Recorder or None
+        self.rec = rec
+        self.boxes: list = []
+        self.messages: dict[str, list[tuple[int, dict]]] = {}
+        self.done: dict[str, dict] = {}
+        self.errors: dict[str, str] = {}
+
+    def write(self, topic: str, t_ns: int, msg: dict) -> None:
+        self.messages.setdefault(topic, []).append((t_ns, msg))
+        if self.rec is not None:
+            self.rec.write(topic, t_ns, msg)
+
+    def pump(self) -> bool:
+        """Receive what the processors have sent; True if anything came."""
+        got = False
+        for p, box in self.boxes:
+            for topic, t_ns, msg in box.receive():
+                got = True
+                if topic == "done":
+                    self.done[p] = msg
+                    if msg.get("fault"):
+                        raise RigFaultError(p, f"{p} safe stop: {msg['fault']}")
+                elif topic == "error":
+                    self.errors[p] = msg["reason"]
+                elif topic != "aborted":
+                    self.write(topic, t_ns, msg)
+        return got
+
+
+def _stop(procs: dict[str, mp.Process], log: _Log) -> None:
+    """After the abort: keep recording while the processors hand over and exit, for at
+    most STOP_S; then kill whatever is left (a stopped process, too)."""
+    give_up = time.monotonic() + STOP_S
+    while any(p.exitcode is None for p in procs.values()) and time.monotonic() < give_up:
+        try:
+            got = log.pump()
+        except RigFaultError:  # a safe stop's "done" while stopping: already stopping
+            got = True
+        except Exception:  # noqa: BLE001 - the boards may be half made; stop regardless
+            break
+        if not got:
+            time.sleep(0.002)
+    for proc in procs.values():
+        if proc.exitcode is None:
+            proc.kill()
+    for proc in procs.values():
+        proc.join(1)
+    try:
+        log.pump()  # the last words of those that exited meanwhile
+    except Exception:  # noqa: BLE001, S110
+        pass
 
 
 class _MemorySampler:
@@ -186,21 +267,33 @@ class _MemorySampler:
 
 
 class _Watchdog:
-    """Names the processor that died (its exit status) or hung (its heartbeat stopped
-    first: the others stop soon after, waiting for it). Every processor beats at least
-    once a servo period while the run goes on."""
+    """Names the processor that died (its exit status, and its own last word if it
+    managed one), or hung: its heartbeat stood still for limit_s (a waiting processor
+    keeps beating, so only the one that stopped goes quiet), or the host's executive
+    found a DSP silent for dsp_limit_s."""
 
-    def __init__(self, clock: Board, procs: dict[str, mp.Process], limit_s: float) -> None:
+    def __init__(self, clock: Board, procs: dict[str, mp.Process], limit_s: float,
+                 dsp_limit_s: float, log: _Log) -> None:
         self.limit_s = limit_s
+        self.dsp_limit_s = dsp_limit_s
         self.clock = clock
         self.procs = procs
+        self.log = log
         now = time.monotonic()
         self.seen = {p: (-1, now) for p in procs}
 
-    def check(self, done: set[str]) -> None:
+    def check(self) -> None:
+        done = self.log.done
         for p, proc in self.procs.items():
             if p not in done and proc.exitcode not in (None, 0):
-                raise RigFaultError(p, f"{p} exited with status {proc.exitcode} during the run")
+                why = self.log.errors.get(p)
+                raise RigFaultError(p, f"{p} exited with status {proc.exitcode} during the run"
+                                    + (f": {why}" if why else ""))
+        silent = int(self.clock.silent_dsp.read()[0])
+        if silent:
+            p = PROCESSORS[silent - 1]
+            raise RigFaultError(p, f"{p} stopped answering (the host's executive saw no "
+                                f"heartbeat for {self.dsp_limit_s:g} s)")
         now = time.monotonic()
         for p in self.procs:
             beat = int(getattr(self.clock, f"hb_{p}").read()[0])

@@ -6,18 +6,27 @@ the field writes landed by t_k+1.
 Wall clock: the host polls the force DPRAM every host.poll_period_s. Rather than wake
 10,000 times a second to find nothing, it sleeps on the doorbell the DSP rings with each
 record and then waits for the poll instant that would have found it: the same forwarding
-times as a free-running poll loop, without its cost to the two cores."""
+times as a free-running poll loop, without its cost to the two cores.
+
+The executive (host.executive) watches the DSPs and drives the servo's e-stop line once a
+tick and while the host waits. Injected faults (shared/inject.py) corrupt the field
+writes: nan a write's force, overrange a force far over the sensor's safety limit, flood
+the field ring; host:estop commands the servo's emergency stop."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from host.executive import Executive
 from host.stage import HostStage
 from shared.boards import table_to_rows
 from shared.commands import force_dsp_setup
 from shared.dpram import RingReader
+from shared.inject import Injector, flood, spoil
 from shared.process import Peer, RunSpec
-from shared.records import to_ns
+from shared.records import FLAG_OVER_LIMIT, FORCE_FIELD, to_ns
+
+_NO_WRITES = np.zeros(0, FORCE_FIELD)
 
 
 def main(spec: RunSpec, table: dict) -> None:
@@ -28,14 +37,50 @@ def main(spec: RunSpec, table: dict) -> None:
     peer.boards["command"].force_dsp.send(force_dsp_setup(spec.cfg))  # how to sample
     spec.bells["force_dsp"].ring()
     stage = HostStage(spec.cfg, peer.sink)
-    start = peer.ready()
-    timing = _run_wall(spec, peer, stage, start) if peer.wall else _run_virtual(spec, peer,
-                                                                               stage)
+    with peer.supervised():
+        start = peer.ready()
+        executive = Executive(peer)
+        peer.on_wait = executive.check
+        out = _Field(peer, Injector(spec.cfg, "host", peer.sink), executive,
+                     2.0 * spec.cfg["force_dsp"]["safety_limit_N"])
+        timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
+            _run_virtual(spec, peer, stage, out)
     peer.finish(timing)
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage) -> None:
-    force, servo = peer.boards["force"], peer.boards["servo"]
+class _Field:
+    """The servo DPRAM's force field as the host writes it, where injected faults
+    corrupt writes."""
+
+    def __init__(self, peer: Peer, injector: Injector, executive: Executive,
+                 overrange_n: float) -> None:
+        self.ring = peer.boards["servo"].field
+        self.injector = injector
+        self.executive = executive
+        self.overrange_n = overrange_n
+        self.pending: tuple[str, ...] = ()
+
+    def write(self, t_ns: int, writes: np.ndarray) -> None:
+        self.executive.check()
+        self.pending += self.injector.fire(t_ns)
+        if "estop" in self.pending:
+            self.executive.estop()
+            self.pending = tuple(a for a in self.pending if a != "estop")
+        if not writes.size:
+            return
+        for a in self.pending:
+            if a in ("nan", "overrange"):
+                writes = spoil(writes, "force", a, self.overrange_n)
+                if a == "overrange":
+                    writes["flags"] |= FLAG_OVER_LIMIT
+        self.ring.write(writes)  # sync: the ring's head moves after the slots are whole
+        if "flood" in self.pending:
+            flood(self.ring, writes)
+        self.pending = ()
+
+
+def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field) -> None:
+    force = peer.boards["force"]
     records = RingReader(force.records)
     peer.publish(0, "servo_dsp")
     for k in range(spec.n_ticks):
@@ -43,16 +88,15 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage) -> None:
         peer.wait("force_dsp", k, lambda k=k: peer.watermark("plant") > k + 1)
         recs = records.read()
         if records.lost:
-            raise RuntimeError(f"host: lost {records.lost} force records")
-        writes = stage.step(k, recs)
-        if writes.size:
-            servo.field.write(writes)
+            raise RuntimeError(f"host: lost {records.lost} force records by tick {k} "
+                               "(ring overrun)")
+        out.write((k + 1) * stage.T, stage.step(k, recs))
         peer.publish(k + 1, "servo_dsp", "plant")
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, start: int) -> dict:
-    force, servo = peer.boards["force"], peer.boards["servo"]
+def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field, start: int) -> dict:
+    force = peer.boards["force"]
     records = RingReader(force.records)
     pacer = peer.pacer(start)
     poll = stage.core.poll_ns
@@ -66,12 +110,14 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, start: int) -> dict:
             t_poll = -(-int(recs["publish_ns"][-1]) // poll) * poll  # the poll that finds them
             pacer.sleep_until(t_poll, record=False)
             writes = stage.forward(recs, clock=lambda t=t_poll: pacer.due(t + forward))
-            if writes.size:
-                servo.field.write(writes)  # sync: the ring's head moves after the slot is whole
+            out.write(t_poll, writes)
             pacer.finished(t_poll + poll)
-        elif now >= end:
-            break
+        elif now >= end and peer.watermark("force_dsp") >= spec.n_ticks:
+            break  # the DSP's last record is out and read
         else:
             peer.bell.wait(min(0.002, max(1e-4, (end - now) * 1e-9)))
+            out.write(now, _NO_WRITES)  # injections and the executive, between records
         peer.keep_alive(now)
-    return {**pacer.report(), "lost_records": records.lost}
+    # every record the DSP wrote is read, lost (and counted) or still in the ring
+    return {**pacer.report(), "lost_records": records.lost, "records_read": records.read_count,
+            "records_left": records.ring.written - records.next}

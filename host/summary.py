@@ -206,6 +206,9 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "lateness_s": facts.get("lateness_s"),
         "lost_records": facts.get("lost_records", 0),
         "dropped_samples": facts.get("dropped_samples", 0),
+        "stale_reads": {"force_field": (facts.get("counters") or {}).get("stale_field_reads", 0),
+                        "resolver": facts.get("stale_resolver_reads", 0)},
+        "saturated_ticks": (facts.get("counters") or {}).get("saturated_ticks", 0),
         "faults": [{"code": f} for f in faults],
         "impacts_detected": sum(1 for _, e in messages.get("/servo/events", [])
                                 if e["kind"] == "law" and e["detail"] == "transition"),

@@ -4,7 +4,11 @@ Virtual clock, per tick k: wait for the servo's torque of tick k, integrate to t
 publish the resolver reading and the analog lines, advance the watermark.
 Wall clock, per chunk j (wall.plant_chunk_s): at t_j publish the resolver reading of
 now, take the newest torque command, integrate to t_j+1 and publish the analog lines up
-to there, so the force DSP can sample any instant up to the next wake-up."""
+to there, so the force DSP can sample any instant up to the next wake-up.
+
+Injected faults (shared/inject.py) corrupt what the plant's lines carry: nan a resolver
+reading, overrange the sensor's bridges driven past the ADC's range, flood the analog
+ring."""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import numpy as np
 
 from plant.stage import PlantStage
 from shared.dpram import RingReader
+from shared.inject import Injector, flood
 from shared.process import Peer, RunSpec
 from shared.records import to_ns
 
@@ -19,37 +24,72 @@ from shared.records import to_ns
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "plant")
     stage = PlantStage(spec.cfg, spec.q0, spec.qd0, peer.sink)
-    start = peer.ready()
-    if peer.wall:
-        timing = _run_wall(spec, peer, stage, start)
-    else:
-        _run_virtual(spec, peer, stage)
-        timing = None
+    overrange_v = 2.0 * spec.cfg["plant"]["sensor"]["adc_range_v"]
+    lines = _Lines(peer, Injector(spec.cfg, "plant", peer.sink), overrange_v)
+    with peer.supervised():
+        start = peer.ready()
+        timing = _run_wall(spec, peer, stage, lines, start) if peer.wall else \
+            _run_virtual(spec, peer, stage, lines)
     peer.finish(timing)
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage) -> None:
-    motor, analog = peer.boards["motor"], peer.boards["analog"]
+class _Lines:
+    """The plant's outputs to the boards, where injected faults corrupt them."""
+
+    def __init__(self, peer: Peer, injector: Injector, overrange_v: float) -> None:
+        self.motor, self.analog = peer.boards["motor"], peer.boards["analog"]
+        self.injector = injector
+        self.overrange_v = overrange_v
+        self.pending: tuple[str, ...] = ()
+
+    def fire(self, t_ns: int) -> None:
+        self.pending += self.injector.fire(t_ns)
+
+    def resolver(self, row: np.ndarray) -> None:
+        if "nan" in self.pending:
+            row = row.copy()
+            row["q"] = np.nan
+            self.pending = tuple(a for a in self.pending if a != "nan")
+        self.motor.resolver.write(row)
+
+    def analog_rows(self, rows: np.ndarray) -> None:
+        if "overrange" in self.pending:
+            rows = rows.copy()
+            rows["v"][:, :6] = self.overrange_v
+            self.pending = tuple(a for a in self.pending if a != "overrange")
+        self.analog.lines.write(rows)
+        if "flood" in self.pending and rows.size:
+            flood(self.analog.lines, rows)
+            self.pending = tuple(a for a in self.pending if a != "flood")
+
+
+def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines) -> None:
+    motor = peer.boards["motor"]
     torque = RingReader(motor.torque)
     resolver, rows = stage.initial()
-    analog.lines.write(rows)
-    motor.resolver.write(resolver)
+    out.analog_rows(rows)
+    out.resolver(resolver)
     peer.publish(1, "servo_dsp", "force_dsp")  # resolver row 0 and the lines at t = 0
+    T = to_ns(spec.cfg["servo"]["period_s"])
     for k in range(spec.n_ticks):
         # the torque of tick k; the servo is computing once the host is final to t_k
         peer.wait("servo_dsp", k, lambda k=k: peer.watermark("host") >= k)
         cmd = torque.read()
-        if cmd.size != 1 or int(cmd["k"][0]) != k or torque.lost:
+        if torque.lost:
+            raise RuntimeError(f"plant: lost {torque.lost} torque commands by tick {k} "
+                               "(ring overrun)")
+        if cmd.size != 1 or int(cmd["k"][0]) != k:
             raise RuntimeError(f"plant: expected the torque of tick {k}, got {cmd['k']}")
+        out.fire((k + 1) * T)
         resolver, rows = stage.step(k, cmd["tau"][0].copy())
-        analog.lines.write(rows)
-        motor.resolver.write(resolver)
+        out.analog_rows(rows)
+        out.resolver(resolver)
         peer.publish(k + 2, "force_dsp", "host")
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: PlantStage, start: int) -> dict:
-    motor, analog = peer.boards["motor"], peer.boards["analog"]
+def _run_wall(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines, start: int) -> dict:
+    motor = peer.boards["motor"]
     cfg = spec.cfg
     h = to_ns(cfg["plant"]["integration"]["step_s"])
     T = to_ns(cfg["servo"]["period_s"])
@@ -58,18 +98,19 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: PlantStage, start: int) -> dict:
     torque = RingReader(motor.torque, latest_only=True)
     tau = np.zeros(2)
     resolver, rows = stage.initial()  # out before t = 0: the servo's first tick reads it
-    analog.lines.write(rows)
-    motor.resolver.write(resolver)
+    out.analog_rows(rows)
+    out.resolver(resolver)
     pacer = peer.pacer(start)
     t = 0
     while t < end:
         pacer.sleep_until(t)
-        motor.resolver.write(stage.resolver(t // T))  # the joints now
+        out.fire(t)
+        out.resolver(stage.resolver(t // T))  # the joints now
         cmd = torque.read()
         if cmd.size:
             tau = cmd["tau"][-1].copy()
         n = min(chunk_steps, (end - t) // h)
-        analog.lines.write(stage.run_ahead(n, tau))
+        out.analog_rows(stage.run_ahead(n, tau))
         t += n * h
         peer.publish(t // T)
         pacer.finished(t)  # a miss: the world fell behind real time

@@ -1,11 +1,13 @@
 """The servo DSP's program, once per tick T_s: read the force field and the resolvers at
 the start of the tick, decide the law, compute the torque; the torque leaves dt later
 (the caller applies it). Safety: joint limit switches, the emergency stop and non-finite
-values trip a safe stop (zero torque from then on)."""
+values, a force over the sensor's safety limit and a sustained torque saturation trip a
+safe stop (zero torque from then on, the reason in fault_detail)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,12 +16,13 @@ from servo_dsp.geometry import ServoSurface
 from servo_dsp.laws import Gains, hybrid_law, motion_law, transition_law
 from servo_dsp.modification import Modifier
 from servo_dsp.supervisor import Supervisor
-from shared.records import MOTION, STOPPED, TRANSITION, to_ns
+from shared.records import FLAG_OVER_LIMIT, MOTION, STOPPED, TRANSITION, to_ns
 
 FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
-FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW = 4, 5, 6
+FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW, FAULT_SATURATION = 4, 5, 6, 7
 FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
-               "force over the sensor's safety limit", "rig fault", "control law error")
+               "force over the sensor's safety limit", "rig fault", "control law error",
+               "torque saturation")
 _ZERO2 = np.zeros(2)
 
 
@@ -34,6 +37,7 @@ class TickInput:
     force_sample_ns: int   # sample time of the newest sample behind the field (-1: none yet)
     force_window: int
     estop: bool = False
+    force_flags: int = 0   # the force DSP's flags behind the field (FLAG_OVER_LIMIT ...)
 
 
 class ServoCore:
@@ -65,8 +69,24 @@ class ServoCore:
         self._phase, self._cycle = table["phase"].tolist(), table["cycle"].tolist()
         self._force = table["contact_force"].tolist()
         self._travel = [1.0 if x >= 0.0 else -1.0 for x in table["surf"][:, 1].tolist()]
+        # interlocks: the force DSP's safety limit (its flag, or the field's magnitude), the
+        # amplifiers' peak torque (the command is counted over it, and a run of it longer
+        # than saturation_trip_s trips), a field older than stale_field_s (counted)
+        self.force_limit = cfg["force_dsp"]["safety_limit_N"]
+        self.torque_limit = tuple(float(x) for x in cfg["plant"]["motor"]["torque_limit"])
+        self.saturation_trip_ticks = max(1, int(math.ceil(s["saturation_trip_s"] / self.period
+                                                          - 1e-9)))
+        self.hold_ticks = int(math.ceil(s["safe_stop_hold_s"] / self.period - 1e-9))
+        self.stale_ns = to_ns(s["stale_field_s"])
+        self.saturated_ticks = 0
+        self.stale_field_reads = 0
+        self._saturated_run = 0
         self.fault = FAULT_NONE
         self.fault_detail = ""  # what tripped the safe stop, in words, with the rig time
+        self.tripped_at: int | None = None  # the tick of the trip
+        # the fault-injection point (shared/inject.py): a corruption of the law's torque,
+        # as a fault in the DSP's arithmetic would be, seen by the output checks
+        self.tamper: Callable[[np.ndarray], np.ndarray] | None = None
         self.impacts = 0
 
     def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
@@ -84,6 +104,9 @@ class ServoCore:
         if cycle != self.supervisor.cycle:
             self.modifier.reset()
             self.e_vfn = 0.0
+        if inp.force_sample_ns >= 0 and inp.k * self.period_ns - inp.force_sample_ns > \
+                self.stale_ns:
+            self.stale_field_reads += 1
         self._check_safety(q, qd, inp)
         law = STOPPED
         tau = _ZERO2
@@ -118,9 +141,22 @@ class ServoCore:
                 self.e_vfn += self.period * e_fn
                 if self.adapt_xi:
                     self.xi_hat += self.period * dxi
+            if self.tamper is not None:
+                tau = self.tamper(tau)
             if not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
-                self.fault = FAULT_NONFINITE
+                self.trip(FAULT_NONFINITE, inp.k, f"torque command ({tau[0]}, {tau[1]}) N m")
                 law, tau = STOPPED, _ZERO2
+            elif abs(tau[0]) > self.torque_limit[0] or abs(tau[1]) > self.torque_limit[1]:
+                self.saturated_ticks += 1
+                self._saturated_run += 1
+                if self._saturated_run >= self.saturation_trip_ticks:
+                    self.trip(FAULT_SATURATION, inp.k, f"torque command ({tau[0]:.1f}, "
+                              f"{tau[1]:.1f}) N m over the amplifiers' peak "
+                              f"({self.torque_limit[0]:g}, {self.torque_limit[1]:g}) for "
+                              f"{self._saturated_run} ticks")
+                    law, tau = STOPPED, _ZERO2
+            else:
+                self._saturated_run = 0
         else:
             d = self.modifier.desired(k)
         return tau, {
@@ -144,15 +180,37 @@ class ServoCore:
                    self.surface.geom, self.l1, self.l2, 0.0, 0.0, 0.0, self.xi_hat, -1.0)
         self.modifier.prime()
 
+    def trip(self, fault: int, k: int, detail: str) -> None:
+        """The safe stop: zero torque from tick k on, and the reason in words."""
+        if self.fault != FAULT_NONE:
+            return
+        self.fault = fault
+        self.tripped_at = k
+        self.fault_detail = f"{FAULT_NAMES[fault]}: {detail} at t = {k * self.period:.3f} s"
+
+    def stopped(self, k: int) -> bool:
+        """True once the safe stop has held zero torque for safe_stop_hold_s after the
+        trip (the log shows the arm's response): the run ends there."""
+        return self.tripped_at is not None and k - self.tripped_at >= self.hold_ticks
+
     def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
         if self.fault != FAULT_NONE:
             return
         f = inp.force
         isfinite = math.isfinite
+        lim = self._lim
         if inp.estop:
-            self.fault = FAULT_ESTOP
-        elif not (isfinite(q[0]) and isfinite(q[1]) and isfinite(qd[0]) and isfinite(qd[1])
-                  and isfinite(f[0]) and isfinite(f[1]) and isfinite(f[2])):
-            self.fault = FAULT_NONFINITE
-        elif not (self._lim[0] <= q[0] <= self._lim[1] and self._lim[2] <= q[1] <= self._lim[3]):
-            self.fault = FAULT_JOINT_LIMIT
+            self.trip(FAULT_ESTOP, inp.k, "commanded by the host")
+        elif not (isfinite(q[0]) and isfinite(q[1]) and isfinite(qd[0]) and isfinite(qd[1])):
+            self.trip(FAULT_NONFINITE, inp.k, f"resolver reading q = ({q[0]}, {q[1]}), "
+                      f"qd = ({qd[0]}, {qd[1]})")
+        elif not (isfinite(f[0]) and isfinite(f[1]) and isfinite(f[2])):
+            self.trip(FAULT_NONFINITE, inp.k, f"force field ({f[0]}, {f[1]}, {f[2]}) N")
+        elif not (lim[0] <= q[0] <= lim[1] and lim[2] <= q[1] <= lim[3]):
+            j = 0 if not lim[0] <= q[0] <= lim[1] else 1
+            self.trip(FAULT_JOINT_LIMIT, inp.k, f"q{j + 1} = {q[j]:.3f} rad outside "
+                      f"[{lim[2 * j]:g}, {lim[2 * j + 1]:g}]")
+        elif inp.force_flags & FLAG_OVER_LIMIT or \
+                f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > self.force_limit * self.force_limit:
+            self.trip(FAULT_FORCE_LIMIT, inp.k, f"|F| = {math.hypot(f[0], f[1], f[2]):.1f} N "
+                      f"(limit {self.force_limit:g} N)")

@@ -6,13 +6,21 @@ be final up to t_k, run the tick, publish the torque.
 Wall clock, per tick k at t_k = k T_s: read the newest resolver reading and force-field
 write, run the tick, and let the torque leave at t_k + dt (the DSP's modelled compute
 time) or as soon after as this machine manages; a torque out after t_k+1 is a missed
-deadline."""
+deadline.
+
+Safety: the host's emergency-stop line is read at every tick; an interlock trip (core)
+holds zero torque for servo.safe_stop_hold_s, then the servo ends the run with its
+reason. When the launcher aborts the rig under it (a peer died or hung), the servo sends
+a zero-torque command at once and logs the safe stop."""
 
 from __future__ import annotations
 
+import numpy as np
+
 from servo_dsp.stage import ServoStage
-from shared.boards import rows_to_table
+from shared.boards import PROCESSORS, rows_to_table
 from shared.dpram import RingReader, wait_until
+from shared.inject import Injector, flood
 from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import to_ns
 
@@ -24,51 +32,102 @@ def main(spec: RunSpec) -> None:
         raise TimeoutError("servo_dsp: no trajectory table was downloaded")
     table = rows_to_table(RingReader(servo.table).read(), spec.cfg["servo"]["period_s"])
     stage = ServoStage(spec.cfg, table, peer.sink)
-    start = peer.ready()
-    timing = _run_wall(spec, peer, stage, start) if peer.wall else _run_virtual(spec, peer,
-                                                                               stage)
-    stage.flush()
-    peer.finish(timing)
+    injector = Injector(spec.cfg, "servo_dsp", peer.sink)
+    now = [0]  # rig time of the tick in hand, for a safe stop under an abort
+    with peer.supervised(on_abort=lambda: _stop_under_abort(peer, stage, now[0])):
+        start = peer.ready()
+        run = _run_wall if peer.wall else _run_virtual
+        timing = run(spec, peer, stage, injector, now, start)
+        stage.flush()
+    fault = stage.core.fault_detail or None
+    peer.finish(timing, stage.counters(), fault)
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage) -> None:
+def _stop_under_abort(peer: Peer, stage: ServoStage, t_ns: int) -> None:
+    by = int(peer.clock.faulted.read()[0])
+    why = f"the rig stopped ({PROCESSORS[by - 1]} faulted)" if by else "the rig stopped"
+    peer.boards["motor"].torque.write(stage.safe_stop(t_ns, why))
+
+
+def _tamper(stage: ServoStage, action: str) -> None:
+    """An injected fault in the servo's arithmetic: from now on the law's torque is NaN
+    or far over the amplifiers' peak (the output checks must catch it)."""
+    big = 10.0 * np.asarray(stage.core.torque_limit)
+    stage.core.tamper = ((lambda tau: tau * np.nan) if action == "nan"
+                         else (lambda tau: np.where(tau < 0.0, -big, big)))
+
+
+def _inject(actions: tuple[str, ...], stage: ServoStage) -> None:
+    for a in actions:
+        if a != "flood":
+            _tamper(stage, a)
+
+
+def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector,
+                 now: list, start: int) -> None:
     motor, servo = peer.boards["motor"], peer.boards["servo"]
     resolver = RingReader(motor.resolver)
     field = RingReader(servo.field)
+    estop = servo.estop
+    T = stage.period_ns
     for k in range(spec.n_ticks):
+        now[0] = k * T
         peer.wait("plant", k)  # the resolver reading of tick k (published before the host's)
         # the field writes landed by t_k; the host is computing once the DSP is at t_k
         peer.wait("host", k - 1, lambda k=k: peer.watermark("force_dsp") >= k)
         row = resolver.read()
         writes = field.read()
-        if resolver.lost or field.lost or row.size != 1 or int(row["k"][0]) != k:
+        if resolver.lost or field.lost:
+            raise RuntimeError(f"servo_dsp: lost {resolver.lost} resolver readings and "
+                               f"{field.lost} force-field writes by tick {k} (ring overrun)")
+        if row.size != 1 or int(row["k"][0]) != k:
             raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
-        torque = stage.step(k, row, writes[-1:] if writes.size else None)
+        actions = injector.fire(k * T)
+        _inject(actions, stage)
+        torque = stage.step(k, row, writes[-1:] if writes.size else None,
+                            estop=bool(estop.read()[0]))
         motor.torque.write(torque)
+        if "flood" in actions:
+            flood(motor.torque, torque)
+        if stage.core.stopped(k):
+            return
         peer.publish(k + 1, "plant", "force_dsp")
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, start: int) -> dict:
+def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, now: list,
+              start: int) -> dict:
     motor, servo = peer.boards["motor"], peer.boards["servo"]
     resolver = RingReader(motor.resolver, latest_only=True)
     field = RingReader(servo.field, latest_only=True)
+    estop = servo.estop
     pacer = peer.pacer(start)
     T = to_ns(spec.cfg["servo"]["period_s"])
     dt = to_ns(spec.cfg["servo"]["compute_time_s"])
     row = None
+    stale = 0
     for k in range(spec.n_ticks):
         pacer.sleep_until(k * T, record=False)
+        now[0] = pacer.now()
         rows = resolver.read()  # the registers as they are now
         if rows.size:
             row = rows[-1:]
         if row is None:
             raise RuntimeError("servo_dsp: no resolver reading at the first tick")
+        if int(row["k"][0]) < k - 1:  # older than a period: the plant fell behind
+            stale += 1
         writes = field.read()
+        actions = injector.fire(k * T)
+        _inject(actions, stage)
         torque = stage.step(k, row, writes[-1:] if writes.size else None,
-                            clock=lambda k=k: pacer.due(k * T + dt))
+                            clock=lambda k=k: pacer.due(k * T + dt),
+                            estop=bool(estop.read()[0]))
         motor.torque.write(torque)  # sync: the ring's head moves after the slot is whole
+        if "flood" in actions:
+            flood(motor.torque, torque)
         pacer.finished((k + 1) * T)
+        if stage.core.stopped(k):
+            break
         peer.publish(k + 1)
         peer.beat()
-    return pacer.report()
+    return {**pacer.report(), "stale_resolver_reads": stale}

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 from numba import njit
 
-from servo_dsp.core import FAULT_NAMES, ServoCore, TickInput
+from servo_dsp.core import FAULT_NAMES, FAULT_RIG, ServoCore, TickInput
 from shared.records import FORCE_FIELD, LAW_NAMES, TORQUE, to_ns
 from shared.telemetry import SERVO_EVENTS, SERVO_TICK, tick_rows
 
@@ -19,14 +19,15 @@ Sink = Callable[[str, int, dict], None]
 @njit(cache=True)
 def _read(resolver: np.ndarray, field: np.ndarray, v: np.ndarray) -> tuple:
     """q, qd and the force out of a RESOLVER row and a FORCE_FIELD row into v (7,);
-    returns (the force's sample_ns, window). Compiled, and scalars out: numpy's record
-    field access and numba's boxing of a returned array each cost about a microsecond."""
+    returns (the force's sample_ns, window, flags). Compiled, and scalars out: numpy's
+    record field access and numba's boxing of a returned array each cost about a
+    microsecond."""
     r, f = resolver[0], field[0]
     for j in range(2):
         v[j], v[2 + j] = r.q[j], r.qd[j]
     for j in range(3):
         v[4 + j] = f.force[j]
-    return f.sample_ns, f.window
+    return f.sample_ns, f.window, f.flags
 
 
 @njit(cache=True)
@@ -50,17 +51,18 @@ class ServoStage:
         self._f_nd = table["contact_force"].tolist()
 
     def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None,
-             clock: Callable[[], int] | None = None) -> np.ndarray:
+             clock: Callable[[], int] | None = None, estop: bool = False) -> np.ndarray:
         """Tick k with the resolver reading of k (a RESOLVER row, shape (1,)) and the newest
         field write landed by t_k (a FORCE_FIELD row, shape (1,); None: the register has
         not changed). Returns the TORQUE row, shape (1,). With a clock (the wall clock's:
         it waits out dt and reads rig time), the output carries the measured time it
-        leaves instead of t_k + dt."""
+        leaves instead of t_k + dt. estop: the host's emergency-stop line is up."""
         if field is not None:
             self.field = field
         v = np.empty(7)
-        sample_ns, window = _read(resolver, self.field, v)
-        tau, tel = self.core.tick(TickInput(k, v[0:2], v[2:4], v[4:7], sample_ns, window))
+        sample_ns, window, flags = _read(resolver, self.field, v)
+        tau, tel = self.core.tick(TickInput(k, v[0:2], v[2:4], v[4:7], sample_ns, window,
+                                            estop, int(flags)))
         if clock is not None:
             tel["out_ns"] = clock()
         t_k = k * self.period_ns
@@ -76,6 +78,9 @@ class ServoStage:
             detail = LAW_NAMES[tel["law"]]
             if tel["fault"]:
                 detail += f" ({FAULT_NAMES[tel['fault']]})"
+                self.sink(SERVO_EVENTS.topic, tel["out_ns"], {
+                    "t_ns": tel["out_ns"], "kind": "fault",
+                    "detail": f"safe stop, zero torque: {self.core.fault_detail}"})
             self.sink(SERVO_EVENTS.topic, tel["out_ns"],
                       {"t_ns": tel["out_ns"], "kind": "law", "detail": detail})
             self.last_law = tel["law"]
@@ -84,6 +89,25 @@ class ServoStage:
         row = np.empty(1, TORQUE)
         _torque(k, tel["out_ns"], tau, row)
         return row
+
+    def safe_stop(self, t_ns: int, why: str) -> np.ndarray:
+        """The rig is stopping under the servo (a peer died or hung, or the operator's
+        Ctrl-C): trip, log it, and return the zero-torque command to send at once."""
+        core = self.core
+        k = t_ns // self.period_ns
+        core.trip(FAULT_RIG, k, why)
+        self.flush()
+        self.sink(SERVO_EVENTS.topic, t_ns, {"t_ns": t_ns, "kind": "fault",
+                                             "detail": f"safe stop, zero torque: "
+                                             f"{core.fault_detail}"})
+        row = np.zeros(1, TORQUE)
+        row["k"], row["out_ns"] = k, t_ns
+        return row
+
+    def counters(self) -> dict:
+        """The servo's data-integrity and interlock counts, for summary.json."""
+        c = self.core
+        return {"saturated_ticks": c.saturated_ticks, "stale_field_reads": c.stale_field_reads}
 
     def flush(self) -> None:
         if self.ticks:

@@ -3,11 +3,14 @@ part has exactly one writer; watermarks are tick counts ("all my output for tick
 is written").
 
 clock    the watermarks, heartbeats and asleep flags of the four processors, the table
-         size, the start instant (the handshake's go), the abort flag
+         size, the start instant (the handshake's go), the abort flag, the processor
+         that faulted and the operator's e-stop button (launcher), the DSP the host's
+         executive found silent (host)
 motor    torque commands (servo -> plant), resolver readings (plant -> servo)
 analog   the sensor's analog lines, one row per plant step (plant -> force DSP)
 force    force records (force DSP -> host)
-servo    force-field writes (host -> servo) and the downloaded trajectory table
+servo    force-field writes (host -> servo), the downloaded trajectory table and the
+         emergency-stop line (host -> servo)
 telemetry one mailbox per processor (-> the recorder)
 command  the host's command mailbox to the force DSP
 """
@@ -39,12 +42,13 @@ def layouts(table_rows: int) -> dict[str, tuple]:
         + tuple(RegisterSpec(f"hb_{p}", I64) for p in PROCESSORS)
         + tuple(RegisterSpec(f"asleep_{p}", I64) for p in PROCESSORS)
         + (RegisterSpec("table_rows", I64), RegisterSpec("start_ns", I64),
-           RegisterSpec("abort", I64)),
+           RegisterSpec("abort", I64), RegisterSpec("faulted", I64),
+           RegisterSpec("estop_request", I64), RegisterSpec("silent_dsp", I64)),
         "motor": (RingSpec("torque", TORQUE, 64), RingSpec("resolver", RESOLVER, 64)),
         "analog": (RingSpec("lines", ANALOG, 2048),),
         "force": (RingSpec("records", FORCE_RECORD, 4096),),
         "servo": (RingSpec("field", FORCE_FIELD, 1024),
-                  RingSpec("table", TABLE_ROW, max(1, table_rows))),
+                  RingSpec("table", TABLE_ROW, max(1, table_rows)), RegisterSpec("estop", I64)),
         "telemetry": tuple(MailboxSpec(p, TELEMETRY_BYTES) for p in PROCESSORS),
         "command": (MailboxSpec("force_dsp", COMMAND_BYTES),),
     }

@@ -192,6 +192,7 @@ class RingReader:
         # written before this reader existed
         self.next = max(0, ring.written - 1) if latest_only else 0
         self.lost = 0
+        self.read_count = 0  # records returned
 
     def read(self, max_records: int | None = None) -> np.ndarray:
         ring = self.ring
@@ -213,6 +214,7 @@ class RingReader:
             ok = int(ring._seq[i]) == self.next  # noqa: SLF001  sync: then its stamp
             self.next += 1
             if ok:
+                self.read_count += 1
                 return out
             self.lost += 1
             return out[:0]
@@ -227,8 +229,11 @@ class RingReader:
         ok = stamps == np.arange(self.next, self.next + n)
         self.next += n
         if ok.all():
+            self.read_count += n
             return out
-        self.lost += int(n - np.count_nonzero(ok))
+        good = int(np.count_nonzero(ok))
+        self.lost += n - good
+        self.read_count += good
         return out[ok]
 
 

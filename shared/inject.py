@@ -12,15 +12,26 @@ Actions (T in simulated seconds):
                  limit; a torque command over the motor's peak)
   flood          fill its output ring: write a ring's worth of extra copies of its
                  newest record at once, so its consumer falls behind and loses records
+  estop          (host only) command the servo DSP's emergency stop
+
+kill, stop and delay act on the process itself and so behave alike in every processor;
+what nan, overrange and flood corrupt is each processor's own output (docs/faults.md).
+Injections need the processes: the inline clock refuses them.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import signal
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 PROCESSES = ("plant", "force_dsp", "host", "servo_dsp")
-ACTIONS = ("kill", "stop", "delay", "nan", "overrange", "flood")
+ACTIONS = ("kill", "stop", "delay", "nan", "overrange", "flood", "estop")
 
 
 class InjectError(ValueError):
@@ -38,9 +49,13 @@ class Injection:
     def at_ns(self) -> int:
         return int(round(self.at_s * 1e9))
 
+    @property
+    def what(self) -> str:
+        """The action as written: kill, delay=0.5, ..."""
+        return f"delay={self.seconds:g}" if self.action == "delay" else self.action
+
     def __str__(self) -> str:
-        what = f"delay={self.seconds:g}" if self.action == "delay" else self.action
-        return f"{self.process}:{what}@{self.at_s:g}"
+        return f"{self.process}:{self.what}@{self.at_s:g}"
 
 
 def parse_injection(text: str, source: str = "--inject") -> Injection:
@@ -57,7 +72,10 @@ def parse_injection(text: str, source: str = "--inject") -> Injection:
     name, eq, arg = action.partition("=")
     if name not in ACTIONS:
         raise InjectError(f"{where}: unknown action {name!r}; valid: kill, stop, "
-                          "delay=SECONDS, nan, overrange, flood")
+                          "delay=SECONDS, nan, overrange, flood, estop (host)")
+    if name == "estop" and process != "host":
+        raise InjectError(f"{where}: estop is the host's command to the servo DSP; "
+                          "use host:estop@T")
     seconds = 0.0
     if name == "delay":
         try:
@@ -82,3 +100,51 @@ def injections(cfg: dict, process: str) -> list[Injection]:
     """process's injections from a validated config, earliest first."""
     found = [parse_injection(t) for t in cfg["inject"]["events"]]
     return sorted((i for i in found if i.process == process), key=lambda i: i.at_s)
+
+
+class Injector:
+    """One processor's injections, fired as its rig time passes them."""
+
+    def __init__(self, cfg: dict, process: str,
+                 log: Callable[[str, int, dict], None] | None = None) -> None:
+        self.pending = injections(cfg, process)
+        self._next = self.pending[0].at_ns if self.pending else None
+        self.log = log  # a telemetry sink: each injection is logged as it is carried out
+
+    def fire(self, t_ns: int) -> tuple[str, ...]:
+        """Carry out every injection due by rig time t_ns that acts on the process
+        itself (kill, stop, delay); return the data actions due (nan, overrange, flood,
+        estop), which the caller applies to its next output. Cheap when nothing is due."""
+        if self._next is None or t_ns < self._next:
+            return ()
+        data: list[str] = []
+        while self.pending and self.pending[0].at_ns <= t_ns:
+            inj = self.pending.pop(0)
+            if self.log is not None:
+                self.log("/rig/injections", t_ns, {"t_ns": t_ns, "process": inj.process,
+                                                   "action": inj.what})
+            if inj.action == "kill":
+                os.kill(os.getpid(), signal.SIGKILL)
+            elif inj.action == "stop":
+                os.kill(os.getpid(), signal.SIGSTOP)  # until the launcher ends it
+            elif inj.action == "delay":
+                time.sleep(inj.seconds)
+            else:
+                data.append(inj.action)
+        self._next = self.pending[0].at_ns if self.pending else None
+        return tuple(data)
+
+
+def spoil(rows: np.ndarray, field: str, action: str, value: float) -> np.ndarray:
+    """A copy of rows with field set to NaN (action "nan") or to value ("overrange")."""
+    rows = rows.copy()
+    rows[field][...] = np.nan if action == "nan" else value
+    return rows
+
+
+def flood(ring, rows: np.ndarray) -> int:  # noqa: ANN001 - a shared.dpram.Ring
+    """Write one more than a ring's worth of copies of the newest of rows: a reader that
+    has not read them all loses records (and is told how many). Returns how many."""
+    n = ring.slots + 1
+    ring.write(np.repeat(rows[-1:], n))
+    return n

@@ -32,6 +32,14 @@ def tighten_timer_slack(ns: int = 1_000) -> bool:
         return False
 
 
+class Aborted(SystemExit):
+    """The launcher raised the abort flag (a peer died, hung or tripped a safe stop, or
+    the operator pressed Ctrl-C): stop now. Exit status 3, an orderly stop, not a fault."""
+
+    def __init__(self) -> None:
+        super().__init__(3)
+
+
 class Pacer:
     """One process's deadlines: sleep_until() a deadline, then finished() when that
     period's work is done (a miss if the next deadline has already passed)."""
@@ -53,15 +61,15 @@ class Pacer:
 
     def sleep_until(self, t_ns: int, record: bool = True) -> int:
         """Block until rig time t_ns; returns how late this wake-up was (ns, >= 0), and
-        counts it in the lateness figures if record. Raises SystemExit(3) if the
-        launcher aborts while waiting."""
+        counts it in the lateness figures if record. Raises Aborted if the launcher
+        aborts while waiting."""
         target = self.start_ns + t_ns
         while True:
             left = target - time.monotonic_ns()
             if left <= self.spin_ns:
                 break
             if self._aborted():
-                raise SystemExit(3)
+                raise Aborted
             time.sleep(min(_NAP_S, (left - self.spin_ns) * 1e-9))
         while time.monotonic_ns() < target:  # the last few microseconds
             pass

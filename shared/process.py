@@ -4,10 +4,12 @@ sink, the start-up handshake, its heartbeat, and waiting on a watermark with a t
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import signal
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -15,10 +17,16 @@ import numpy as np
 from shared.board import Board
 from shared.boards import layouts
 from shared.dpram import Doorbell
-from shared.pacing import Pacer, tighten_timer_slack
+from shared.pacing import Aborted, Pacer, tighten_timer_slack
 from shared.telemetry import Batcher
 
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
+# After an abort a processor hands the recorder what it still holds for at most this long
+# (the launcher drains the mailboxes meanwhile); then it exits regardless.
+FLUSH_S = 1.0
+# A wait polls a computing producer for at most this long, then sleeps on its doorbell (a
+# tick's work is well under a millisecond; one that takes longer has stalled or stopped).
+_POLL_S = 0.005
 
 
 def peak_rss_mib() -> float:
@@ -101,6 +109,10 @@ class Peer:
 
         self.sink = Batcher(emit, int(0.1e9))
         self._box = box
+        self._emit = emit
+        # called while this process waits for a peer (the host's executive watches the
+        # DSPs' heartbeats from there)
+        self.on_wait: Callable[[], None] | None = None
         self._hb = getattr(self.clock, f"hb_{me}")
         self._asleep = {p: getattr(self.clock, f"asleep_{p}") for p in spec.bells
                         if p != "recorder"}
@@ -127,7 +139,7 @@ class Peer:
         deadline = time.monotonic() + WAIT_S
         while int(start.read()[0]) == 0:  # sync: the launcher writes it once, last
             if int(abort.read()[0]) != 0:
-                raise SystemExit(3)
+                raise Aborted
             if time.monotonic() > deadline:
                 raise TimeoutError(f"{self.me}: the launcher never started the run")
             self.bell.wait(0.01)
@@ -176,22 +188,33 @@ class Peer:
         The tick is a chain, so one processor computes at a time. While the one I wait
         for is computing (producer_busy() is true) I poll, on the core it does not use,
         and see its output within microseconds; otherwise I sleep on my doorbell, which
-        its predecessor rings when it hands over."""
+        its predecessor rings when it hands over.
+
+        A waiting process keeps beating: the heartbeat says "alive", so the watchdog names
+        the one processor that really stopped, not the peers stuck waiting for it."""
         wm = self._wm[who]
         if int(wm.read()[0]) > above:
             return
         abort = self.clock.abort
         mine = self._asleep[self.me]
-        deadline = time.monotonic() + WAIT_S
+        now = time.monotonic()
+        deadline = now + WAIT_S
+        stop_polling = now + _POLL_S
         polls = 0
         while int(wm.read()[0]) <= above:
             polls += 1
             if polls % 64 == 0:
                 if int(abort.read()[0]) != 0:
-                    raise SystemExit(3)
-                if time.monotonic() > deadline:
+                    raise Aborted
+                now = time.monotonic()
+                if now > deadline:
                     raise TimeoutError(f"{self.me}: {who} did not reach {above + 1} "
                                        f"in {WAIT_S} s")
+                self.beat()
+                if now > stop_polling:  # it is not computing after all (stopped, or slow)
+                    producer_busy = None
+                if self.on_wait is not None:
+                    self.on_wait()
             if producer_busy is not None and producer_busy():
                 os.sched_yield()  # should the scheduler still share my core with it
                 continue
@@ -200,14 +223,61 @@ class Peer:
                 self.bell.wait(0.001)
             mine.write(np.int64(0))
             if int(abort.read()[0]) != 0:
-                raise SystemExit(3)
+                raise Aborted
+            self.beat()
+            if self.on_wait is not None:
+                self.on_wait()
 
-    def finish(self, timing: dict | None = None) -> None:
-        """Flush my telemetry and hand the recorder my last word: peak memory and, under
-        the wall clock, my deadline figures (Pacer.report)."""
+    def aborted(self) -> bool:
+        return int(self.clock.abort.read()[0]) != 0
+
+    @contextlib.contextmanager
+    def supervised(self, on_abort: Callable[[], None] | None = None) -> Iterator[None]:
+        """Run a processor's program so that every way it ends reaches the log. On the
+        launcher's abort: on_abort() (the servo's safe stop), hand over the telemetry
+        still held, exit 3. On an error: tell the recorder what went wrong in one line,
+        then fail (exit 1), so the launcher can name it."""
+        try:
+            yield
+        except Aborted:
+            try:
+                if on_abort is not None:
+                    on_abort()
+                self.sink.flush()
+            except (TimeoutError, Aborted):
+                pass
+            self._hand_over(["aborted", 0, {}])
+            raise
+        except Exception as e:
+            with contextlib.suppress(Exception):
+                self.sink.flush()
+            self._hand_over(["error", 0, {"reason": _one_line(e)}])
+            if os.environ.get("RIG_TRACEBACK"):
+                raise
+            # the launcher names me and says why in one line; the traceback is noise to
+            # the user (RIG_TRACEBACK=1 shows it)
+            raise SystemExit(1) from None
+
+    def _hand_over(self, msg: list) -> None:
+        """A last message to the recorder, bounded by FLUSH_S (it may be gone)."""
+        with contextlib.suppress(Exception):
+            self._box.send(msg, wait_s=FLUSH_S)
+            self.spec.bells["recorder"].ring()
+
+    def finish(self, timing: dict | None = None, counters: dict | None = None,
+               fault: str | None = None) -> None:
+        """Flush my telemetry and hand the recorder my last word: peak memory, my data
+        integrity counters, a safe stop's reason if I tripped one and, under the wall
+        clock, my deadline figures (Pacer.report)."""
         self.sink.flush()
-        self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib(), "timing": timing}],
+        self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib(), "timing": timing,
+                                    "counters": counters or {}, "fault": fault}],
                        wait_s=WAIT_S)
         self.spec.bells["recorder"].ring()
         for b in self.boards.values():
             b.close()
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__

@@ -102,8 +102,13 @@ RIG_FAULTS = Channel("/rig/faults", "What ended a run early: the processor and w
                          "t_ns": _I, "process": _S, "reason": _S,
                      }, batched=False)
 
+RIG_INJECTIONS = Channel("/rig/injections", "Faults injected on purpose (--inject, "
+                         "inject.events), logged by the processor as it carries one out", {
+                             "t_ns": _I, "process": _S, "action": _S,
+                         }, batched=False)
+
 CHANNELS = (PLANT_TRUTH, PLANT_EVENTS, FORCE_SAMPLES, FORCE_FIELD, SERVO_TICK, SERVO_EVENTS,
-            RIG_FAULTS)
+            RIG_FAULTS, RIG_INJECTIONS)
 BY_TOPIC = {c.topic: c for c in CHANNELS}
 
 

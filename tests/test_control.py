@@ -162,8 +162,11 @@ def test_the_tangential_force_coupling_decides_whether_the_force_loop_flutters()
     # docs/control.md, "Travel direction": stable where the tangential force's inertial
     # coupling into the normal, F_t^T H n, is positive; the same law, signs and gains
     # flutter where it is negative (mode 1 fed along +y, the cylinder counter-clockwise).
-    mode1_plus_y, _, _ = run("finishing-mode-1", None, "task.wall.reverse=false")
-    ccw, _, _ = run("cylinder-following", None, "task.cylinder.reverse=false")
+    # (the flutter's force peaks can pass the sensor's 180 N safety limit, whose interlock
+    # would end the run: the study lifts it to watch the flutter)
+    lift = "force_dsp.safety_limit_N=1000.0"
+    mode1_plus_y, _, _ = run("finishing-mode-1", None, "task.wall.reverse=false", lift)
+    ccw, _, _ = run("cylinder-following", None, "task.cylinder.reverse=false", lift)
     assert mode1_plus_y["rebounds"] > 10 and ccw["rebounds"] > 10
 
 

@@ -144,10 +144,7 @@ def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(t
         [sys.executable, "-m", "host.cli", "run", "--clock", "wall", "--out", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        deadline = time.monotonic() + 60
-        while not glob.glob(f"/dev/shm/rig{proc.pid}_*") and time.monotonic() < deadline:
-            time.sleep(0.05)
-        time.sleep(1.5)  # into the run
+        _wait_for_ticks(proc.pid, 100)  # into the run
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
         out, err = proc.communicate(timeout=60)
     finally:
@@ -160,3 +157,30 @@ def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(t
     msgs = read_channels(tmp_path / "run.mcap")  # finished, CRCs valid
     assert msgs["/servo/tick"]
     assert [m["reason"] for _, m in msgs["/rig/faults"]] == ["interrupted (SIGINT)"]
+    # Ctrl-C is the operator's e-stop: the host relays it, the servo trips and says so
+    assert any("emergency stop" in m["detail"] for _, m in msgs["/servo/events"])
+
+
+def _wait_for_ticks(pid: int, ticks: int, timeout_s: float = 60.0) -> None:
+    """Until the rig started by process pid has run `ticks` servo ticks (its clock
+    board's servo watermark, read from outside as any DPRAM reader would)."""
+    from shared.board import Board
+    from shared.boards import layouts
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        names = glob.glob(f"/dev/shm/rig{pid}_*_clock")
+        if names:
+            try:
+                clock = Board.attach(os.path.basename(names[0]), layouts(1)["clock"])
+            except FileNotFoundError:
+                return
+            try:
+                while time.monotonic() < deadline:
+                    if int(clock.wm_servo_dsp.read()[0]) >= ticks:
+                        return
+                    time.sleep(0.02)
+            finally:
+                clock.close()
+        time.sleep(0.05)
+    raise AssertionError(f"the rig of {pid} did not reach tick {ticks} in {timeout_s} s")

@@ -1,0 +1,63 @@
+"""The host's run-time executive while the run goes on: it watches the two DSPs'
+heartbeats and drives the servo DSP's emergency-stop line, as the real host's monitor
+did over the VME bus.
+
+A DSP whose heartbeat stands still for run.dsp_watchdog_s (it beats while it waits for a
+peer, so only a processor that has really stopped goes quiet) gets the servo e-stopped
+(a hung force DSP leaves the servo's force field stale; a hung servo cannot be helped
+from here) and is named to the launcher through the clock board's silent_dsp register.
+The operator's e-stop (Ctrl-C on the launcher: clock.estop_request) and an injected
+host:estop reach the servo the same way."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from shared.boards import PROCESSORS
+from shared.process import Peer
+
+WATCHED = ("force_dsp", "servo_dsp")
+
+
+class Executive:
+    def __init__(self, peer: Peer) -> None:
+        self.clock = peer.clock
+        self.estop_line = peer.boards["servo"].estop
+        self.limit_s = peer.spec.cfg["run"]["dsp_watchdog_s"]
+        self._hb = {p: getattr(self.clock, f"hb_{p}") for p in WATCHED}
+        now = time.monotonic()
+        self._seen = {p: (int(self._hb[p].read()[0]), now) for p in WATCHED}
+        self.estopped = False
+        self.silent: str | None = None
+        self._looked = now
+
+    def estop(self) -> None:
+        """Raise the servo's emergency-stop line (it trips at its next tick)."""
+        if not self.estopped:
+            self.estop_line.write(np.int64(1))  # sync: the servo reads it at each tick
+            self.estopped = True
+
+    def check(self) -> None:
+        """Once a tick, and while waiting for a peer."""
+        if int(self.clock.estop_request.read()[0]):
+            self.estop()
+        if self.silent is not None:
+            return
+        now = time.monotonic()
+        if now - self._looked > self.limit_s / 2:
+            # the host itself was away (descheduled, or an injected delay): what it did not
+            # watch it cannot call silent; start the count again from now
+            self._seen = {p: (int(self._hb[p].read()[0]), now) for p in WATCHED}
+        self._looked = now
+        for p in WATCHED:
+            beat = int(self._hb[p].read()[0])
+            if beat != self._seen[p][0]:
+                self._seen[p] = (beat, now)
+            elif now - self._seen[p][1] > self.limit_s:
+                self.silent = p
+                self.estop()
+                # sync: the launcher's watchdog reads it and names p
+                self.clock.silent_dsp.write(np.int64(PROCESSORS.index(p) + 1))
+                return

@@ -1,0 +1,11 @@
+"""What ends a run early, as the runners report it to the CLI (exit status 1, one line)."""
+
+from __future__ import annotations
+
+
+class RigFaultError(RuntimeError):
+    """A processor died, stopped answering or tripped a safe stop; the message names it."""
+
+    def __init__(self, process: str, message: str) -> None:
+        super().__init__(message)
+        self.process = process
