@@ -23,18 +23,31 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
-def _bounded_float(name: str, lo: float, hi: float, lo_open: bool = True):  # noqa: ANN202
+# argparse words a type's refusal "argument --flag: <message>", so the messages below do
+# not repeat the flag.
+
+
+def _bounded_float(lo: float, hi: float, lo_open: bool = True):  # noqa: ANN202
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
         if not math.isfinite(v) or v > hi or v < lo or (lo_open and v == lo):
             rel = ">" if lo_open else ">="
-            raise argparse.ArgumentTypeError(f"{name} must be {rel} {lo} and <= {hi}, got {text}")
+            raise argparse.ArgumentTypeError(f"must be {rel} {lo:g} and <= {hi:g}, got {text}")
         return v
 
     return parse
+
+
+def _mode(text: str) -> int:
+    """--mode by the files in config/modes, so a refusal lists the modes there are."""
+    valid = mode_numbers()
+    if not (text.strip().isdigit() and int(text) in valid):
+        raise argparse.ArgumentTypeError(f"unknown mode {text!r}; valid: "
+                                         + ", ".join(map(str, valid)))
+    return int(text)
 
 
 def _add_config_flags(p: argparse.ArgumentParser) -> None:
@@ -69,9 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
         "beside the ideal-impact prediction of the tangential jump from H = J M^-1 J^T. "
         "Velocities are along n (outward normal: approach is negative) and t (+y along the "
         "wall).")
-    imp.add_argument("--speed", type=_bounded_float("--speed", 0.0, 2.0), default=0.2,
+    imp.add_argument("--speed", type=_bounded_float(0.0, 2.0), default=0.2,
                      help="approach speed, m/s (0 < v <= 2; default 0.2)")
-    imp.add_argument("--angle", type=_bounded_float("--angle", 0.0, 90.0), default=45.0,
+    imp.add_argument("--angle", type=_bounded_float(0.0, 90.0), default=45.0,
                      help="angle between approach and wall, deg (90 = head-on; default 45)")
     imp.add_argument("--elbow", choices=("up", "down"), default="up",
                      help="arm posture: up (q2 < 0) or down (q2 > 0)")
@@ -90,7 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--experiment", metavar="NAME",
                      help="a named experiment from config/experiments: "
                      + ", ".join(experiments()))
-    run.add_argument("--mode", type=int, metavar="1-5", help="integration mode (config/modes)")
+    run.add_argument("--mode", type=_mode, metavar="1-5", help="integration mode (config/modes)")
     run.add_argument("--control", choices=("transition", "direct"),
                      help="transition control or the direct-switch baseline")
     run.add_argument("--clock", choices=("inline", "virtual", "wall"), default="virtual",
@@ -98,17 +111,17 @@ def build_parser() -> argparse.ArgumentParser:
                      "deterministic lock-step; inline: the same stages in one process (the "
                      "determinism oracle); wall: the four processes in real time on absolute "
                      "deadlines, reporting lateness and missed deadlines per process")
-    run.add_argument("--zeta", type=_bounded_float("--zeta", 0.0, 0.05, lo_open=False),
+    run.add_argument("--zeta", type=_bounded_float(0.0, 0.05, lo_open=False),
                      metavar="METRES", help="wall location uncertainty (the true wall is this "
                      "much closer), 0..0.05 m")
     run.add_argument("--speed", choices=("low", "high"), help="task speed (0.068 / 0.14 m/s)")
-    run.add_argument("--force", type=_bounded_float("--force", 0.0, 150.0, lo_open=False),
+    run.add_argument("--force", type=_bounded_float(0.0, 150.0, lo_open=False),
                      metavar="NEWTONS", help="desired normal force, 0..150 N")
-    run.add_argument("--force-rate", type=_bounded_float("--force-rate", 1.0, 20000.0),
-                     metavar="HZ", help="force DSP sampling rate (modes 2-5)")
-    run.add_argument("--cycles", type=_positive_int("--cycles"), metavar="N",
+    run.add_argument("--force-rate", type=_bounded_float(1.0, 20000.0, lo_open=False),
+                     metavar="HZ", help="force DSP sampling rate, 1..20000 Hz (modes 2-5)")
+    run.add_argument("--cycles", type=_positive_int(), metavar="N",
                      help="task cycles")
-    run.add_argument("--seed", type=_positive_int("--seed", allow_zero=True), metavar="N",
+    run.add_argument("--seed", type=_positive_int(allow_zero=True), metavar="N",
                      help="noise and burr seed")
     run.add_argument("--out", default="runs/latest", metavar="DIR",
                      help="output folder (default runs/latest)")
@@ -138,7 +151,7 @@ def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers typ
         "and whether the measurement falls inside them) and the thesis's findings as "
         "measured; writes modes.json, modes.csv, modes.md, transients.png and spectra.png "
         "to --out.")
-    modes.add_argument("--contacts", type=_positive_int("--contacts"), default=20, metavar="N",
+    modes.add_argument("--contacts", type=_positive_int(), default=20, metavar="N",
                        help="contacts per mode and force rate (default 20)")
     modes.add_argument("--force-rates", metavar="HZ,HZ,...",
                        type=_rate_list, help="run modes 2, 4 and 5 at each of these force "
@@ -153,7 +166,7 @@ def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers typ
         p.add_argument("--clock", choices=("inline", "virtual", "wall"), default="virtual",
                        help="the clock of every run (default virtual; inline gives the same "
                        "figures, faster; wall measures this machine's real delays)")
-        p.add_argument("--seed", type=_positive_int("--seed", allow_zero=True), default=1,
+        p.add_argument("--seed", type=_positive_int(allow_zero=True), default=1,
                        metavar="N", help="seed of the jitter and the noise (default 1)")
         p.add_argument("--out", metavar="DIR", help="output folder (default runs/bench-KIND)")
         p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
@@ -161,13 +174,19 @@ def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers typ
 
 
 def _rate_list(text: str) -> list[float]:
-    try:
-        rates = [float(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--force-rates: {text!r} is not a list of numbers") \
-            from None
-    if not rates or any(not 1.0 <= r <= 20000.0 for r in rates):
-        raise argparse.ArgumentTypeError("--force-rates: each rate must be 1..20000 Hz")
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected rates in Hz separated by commas, got "
+                                         f"{text!r}")
+    rates = []
+    for item in items:
+        try:
+            r = float(item)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{item!r} in {text!r} is not a number") from None
+        if not 1.0 <= r <= 20000.0:  # also refuses nan
+            raise argparse.ArgumentTypeError(f"each rate must be 1..20000 Hz, got {item}")
+        rates.append(r)
     return rates
 
 
@@ -188,14 +207,13 @@ def _add_latency_parser(sub: argparse._SubParsersAction) -> None:
         "throughput: one process writes records one at a time, flat out, another reads them "
         "all; records delivered per second and records lost. The figures depend on this "
         "machine and its load. See docs/rig.md, \"Latency benchmark\".")
-    lat.add_argument("--round-trips", type=_positive_int("--round-trips"), default=2000,
+    lat.add_argument("--round-trips", type=_positive_int(), default=2000,
                      metavar="N", help="timed round trips per transport and record size "
                      "(default 2000, after 200 untimed)")
-    lat.add_argument("--throughput-records", type=_positive_int("--throughput-records"),
+    lat.add_argument("--throughput-records", type=_positive_int(),
                      default=20_000, metavar="N",
                      help="records written through the ring per size (default 20000)")
-    lat.add_argument("--rig-seconds", type=_bounded_float("--rig-seconds", 0.0, 120.0,
-                                                          lo_open=False),
+    lat.add_argument("--rig-seconds", type=_bounded_float(0.0, 120.0, lo_open=False),
                      default=3.0, metavar="S", help="real-time length of the wall-clock "
                      "rig run (its task cycle squeezed into S seconds; default 3, 0 skips it)")
     lat.add_argument("--json", action="store_true", help="print one JSON object instead "
@@ -207,16 +225,21 @@ def experiments() -> list[str]:
     return sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.toml"))
 
 
-def _positive_int(name: str, allow_zero: bool = False):  # noqa: ANN202
+def mode_numbers() -> list[int]:
+    """Numbers of the integration modes in config/modes."""
+    return sorted(int(p.stem[4:]) for p in (CONFIG_DIR / "modes").glob("mode*.toml")
+                  if p.stem[4:].isdigit())
+
+
+def _positive_int(allow_zero: bool = False):  # noqa: ANN202
     def parse(text: str) -> int:
         try:
             v = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}"
-                                             ) from None
+            raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
         if v < 0 or (v == 0 and not allow_zero):
-            raise argparse.ArgumentTypeError(f"{name} must be {'>= 0' if allow_zero else '> 0'}"
-                                             f", got {text}")
+            raise argparse.ArgumentTypeError(f"must be {'>= 0' if allow_zero else '> 0'}, "
+                                             f"got {text}")
         return v
 
     return parse
@@ -226,17 +249,18 @@ def run_config(args: argparse.Namespace) -> dict:
     """The layered config of a `rig run` (also used by the benches)."""
     files: list[Path] = []
     if args.experiment is not None:
-        path = CONFIG_DIR / "experiments" / f"{args.experiment}.toml"
-        if not path.exists():
+        # by name only: "../rig" must not reach a file outside config/experiments
+        if args.experiment not in experiments():
             raise UsageError(f"rig run: unknown experiment {args.experiment!r}; valid: "
                              f"{', '.join(experiments())}")
-        files.append(path)
+        files.append(CONFIG_DIR / "experiments" / f"{args.experiment}.toml")
     if args.mode is not None:
-        if not 1 <= args.mode <= 5:
-            raise UsageError(f"rig run: unknown mode {args.mode}; valid: 1, 2, 3, 4, 5")
+        if args.mode not in mode_numbers():
+            raise UsageError(f"rig run: unknown mode {args.mode}; valid: "
+                             + ", ".join(map(str, mode_numbers())))
         files.append(CONFIG_DIR / "modes" / f"mode{args.mode}.toml")
     files.extend(Path(f) for f in args.config)
-    sets = []
+    flags = []
     flag_keys = (("control", "servo.control", True), ("zeta", "plant.wall.zeta_m", False),
                  ("speed", "task.speed", True), ("force", "task.force_N", False),
                  ("force_rate", "force_dsp.rate_hz", False), ("cycles", "task.cycles", False),
@@ -244,8 +268,9 @@ def run_config(args: argparse.Namespace) -> dict:
     for attr, key, quoted in flag_keys:
         v = getattr(args, attr)
         if v is not None:
-            sets.append(f'{key}="{v}"' if quoted else f"{key}={v!r}")
-    cfg = load_config(files, sets + list(args.overrides))
+            flag = f"--{attr.replace('_', '-')} {v}"
+            flags.append((flag, f'{key}="{v}"' if quoted else f"{key}={v!r}"))
+    cfg = load_config(files, args.overrides, flags)
     for text in getattr(args, "inject", None) or ():
         try:
             parse_injection(text)
@@ -312,17 +337,48 @@ _RUN_ROWS = (
 )
 
 
+def _checked_plan(cfg: dict, who: str) -> float:
+    """Refuse a config whose schedule or trajectory cannot run, before any output folder
+    or process exists; returns the run's length in simulated seconds."""
+    from host.inline import check_timing, run_ticks
+    from host.trajectory import TrajectoryError, generate
+
+    try:
+        check_timing(cfg)
+        traj = generate(cfg)
+    except (ConfigError, TrajectoryError) as e:
+        raise UsageError(f"{who}: {e}") from None
+    return run_ticks(cfg, len(traj)) * traj.period
+
+
+def _make_out(out: Path, who: str) -> None:
+    """The output folder, or one line saying why it cannot be made (never a traceback)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"{who}: --out {out}: cannot create the folder: "
+                         f"{e.strerror or e}") from None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from host.inline import run_inline
     from host.launcher import RigFaultError, run_processes
     from host.summary import summarize
     from host.trajectory import TrajectoryError
+    from shared.inject import parse_injection
 
     cfg = run_config(args)
+    end_s = _checked_plan(cfg, "rig run")
+    for text in cfg["inject"]["events"]:
+        inj = parse_injection(text)
+        if inj.at_s > end_s:
+            source = "--inject" if text in args.inject else "inject.events:"
+            raise UsageError(f"rig run: {source} {text!r}: T = {inj.at_s:g} s is after the "
+                             f"run ends ({end_s:g} s simulated), so it would never happen")
     clock = cfg["run"]["clock"]
     runner = run_inline if clock == "inline" else run_processes
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    _make_out(out, "rig run")
     from tqdm import tqdm
 
     with tqdm(total=None, desc="rig", unit="tick", file=sys.stderr, disable=None,
@@ -372,10 +428,22 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from host import bench
     from host.inline import run_inline
     from host.launcher import RigFaultError, run_processes
+    from host.trajectory import TrajectoryError
 
     out = Path(args.out or f"runs/bench-{args.bench}")
     sets = [*args.overrides, f"run.clock={args.clock}"]
-    load_config(args.config, sets)  # refuse a bad --config or --set before the first run
+    # refuse a bad --config or --set, and any run the bench would make that cannot run,
+    # before the first run
+    if args.bench == "modes":
+        for mode, rate in bench.modes_plan(args.force_rates):
+            at = "" if rate is None else f" at {rate:g} Hz"
+            where = f"rig bench modes: mode {mode}{at}"
+            _checked_plan(bench.mode_config(mode, rate, sets, args.config), where)
+    else:
+        for speed in ("low", "high"):
+            files = [CONFIG_DIR / "experiments" / "wall-transition.toml", *args.config]
+            _checked_plan(load_config(files, [*sets, f"task.speed={speed}"]),
+                          f"rig bench transition: {speed} speed")
 
     def runner(cfg: dict) -> tuple[dict, dict]:
         fn = run_inline if cfg["run"]["clock"] == "inline" else run_processes
@@ -385,7 +453,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         total = args.contacts * len(bench.modes_plan(args.force_rates))
     else:
         total = 2 * 2 * len(bench.TRANSITION_ZETAS_M)
-    out.mkdir(parents=True, exist_ok=True)
+    _make_out(out, f"rig bench {args.bench}")
     with tqdm(total=total, desc=f"bench {args.bench}", unit="run", file=sys.stderr,
               disable=None, leave=False) as bar:
         try:
@@ -404,6 +472,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 from host.bench_plots import save_transition_plot
 
                 written = [save_transition_plot(rows, out)]
+        except TrajectoryError as e:  # a contact's own jitter (checked above otherwise)
+            raise UsageError(f"rig bench {args.bench}: {e}") from None
         except RigFaultError as e:
             print(f"error: rig bench: {e}", file=sys.stderr)
             return 1
@@ -442,7 +512,7 @@ def _cmd_latency(args: argparse.Namespace) -> int:
         try:
             res = run_latency(args.round_trips, args.throughput_records, args.rig_seconds,
                               step=step)
-        except RigLengthError as e:
+        except (RigLengthError, ConfigError) as e:  # only the wall-clock rig loads a config
             raise UsageError(f"rig latency: --rig-seconds {args.rig_seconds:g}: {e}") from None
         except BenchmarkError as e:
             print(f"error: rig latency: {e}", file=sys.stderr)

@@ -18,6 +18,7 @@ packages themselves never import one another.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +28,7 @@ from host.stage import HostStage
 from host.trajectory import generate
 from plant.stage import PlantStage
 from servo_dsp.stage import ServoStage
+from shared.boards import layouts
 from shared.config import ConfigError
 from shared.records import to_ns
 from shared.telemetry import Batcher
@@ -38,18 +40,63 @@ LOG_BATCH_S = 0.1
 
 
 def check_timing(cfg: dict) -> None:
-    """The schedule needs every period to land on plant steps and host polls."""
+    """Refuse, before any process starts, a schedule that cannot run: every period must
+    land on plant steps and host polls, each processor must finish its work inside its
+    period, and the boards must hold what one servo tick moves."""
     h = to_ns(cfg["plant"]["integration"]["step_s"])
     T = to_ns(cfg["servo"]["period_s"])
     dt = to_ns(cfg["servo"]["compute_time_s"])
     poll = to_ns(cfg["host"]["poll_period_s"])
     if T % h or dt % h:
-        raise ConfigError("servo.period_s and servo.compute_time_s must be whole multiples "
-                          "of plant.integration.step_s")
+        raise ConfigError(f"servo.period_s ({T * 1e-9:g} s) and servo.compute_time_s "
+                          f"({dt * 1e-9:g} s) must be whole multiples of "
+                          f"plant.integration.step_s ({h * 1e-9:g} s)")
     if dt >= T:
-        raise ConfigError("servo.compute_time_s must be shorter than servo.period_s")
+        raise ConfigError(f"servo.compute_time_s ({dt * 1e-9:g} s) must be shorter than "
+                          f"servo.period_s ({T * 1e-9:g} s)")
     if T % poll:
-        raise ConfigError("servo.period_s must be a whole multiple of host.poll_period_s")
+        raise ConfigError(f"servo.period_s ({T * 1e-9:g} s) must be a whole multiple of "
+                          f"host.poll_period_s ({poll * 1e-9:g} s)")
+    _check_force_dsp(cfg)
+    clock = cfg["run"]["clock"]
+    slots = next(p.slots for p in layouts(1)["analog"] if p.name == "lines")
+    if clock == "virtual" and T // h + 1 > slots:
+        # the plant writes a whole tick of analog lines before the DSP reads any
+        raise ConfigError(f"plant.integration.step_s ({h * 1e-9:g} s): {T // h} plant steps "
+                          f"per servo period overflow the {slots}-row analog-line ring of the "
+                          f"virtual clock; use a step of at least "
+                          f"{math.ceil(T / (slots - 1)) * 1e-9:g} s or --clock inline")
+    chunk = to_ns(cfg["wall"]["plant_chunk_s"])
+    if clock == "wall" and chunk % h:
+        raise ConfigError(f"wall.plant_chunk_s ({chunk * 1e-9:g} s) must be a whole multiple "
+                          f"of plant.integration.step_s ({h * 1e-9:g} s)")
+
+
+def _check_force_dsp(cfg: dict) -> None:
+    """The force DSP is interrupt driven, once per sample: each sample's processing must
+    end before the next; and its bias (and first block) must be taken before the tip can
+    touch anything, or the servo has no force reading when it does."""
+    d = cfg["force_dsp"]
+    ts = cfg["servo"]["period_s"] if d["sync_with_servo"] else 1.0 / d["rate_hz"]
+    rate = ("servo.period_s, force_dsp.sync_with_servo" if d["sync_with_servo"]
+            else f"force_dsp.rate_hz = {d['rate_hz']:g}")
+    if d["compute_time_s"] >= ts:
+        raise ConfigError(f"force_dsp.compute_time_s ({d['compute_time_s']:g} s) must be "
+                          f"shorter than the force sampling period ({ts:g} s, {rate})")
+    task, surface = cfg["task"], cfg["plant"]["contact"]["surface"]
+    if task["kind"] not in ("wall", "cylinder") or surface == "none":
+        return
+    g = task["cylinder" if surface == "cylinder" else "wall"]
+    scale = 1.0 if task["speed"] == "low" else g["high_speed_time_scale"]
+    approach = g["segment_times_s"][0] * scale  # C -> D, then D -> A meets the surface
+    block = d["block_length"] if d["filter"] == "block" else 1
+    first = (d["bias_samples"] + block) * ts + d["phase_s"]
+    if first > approach:
+        raise ConfigError(
+            f"force_dsp: its first force record comes {first:g} s after the start "
+            f"(force_dsp.bias_samples {d['bias_samples']} + a block of {block}, every "
+            f"{ts:g} s), after the approach to the surface begins at {approach:g} s; "
+            "sample faster or take fewer bias samples")
 
 
 def run_ticks(cfg: dict, table_ticks: int) -> int:

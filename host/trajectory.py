@@ -109,6 +109,7 @@ class _Builder:
         self.l1, self.l2 = a["l1"], a["l2"]
         self.period = cfg["servo"]["period_s"]
         self.elbow = cfg["task"]["elbow"]
+        self.keys = _path_keys(cfg)
         self.rows: list[tuple] = []
         self.surf_rows: list[np.ndarray] = []
         self.t_end = 0.0
@@ -146,7 +147,8 @@ class _Builder:
         if bad.size:
             x, y = p[bad[0]]
             raise TrajectoryError(f"trajectory leaves the workspace: point ({x:.4f}, {y:.4f}) m "
-                                  "is outside the arm's reach")
+                                  f"is outside the arm's reach ({self.reach()}); check "
+                                  f"{self.keys}")
         s2 = np.sqrt(1.0 - c2**2) * (-1.0 if self.elbow == "up" else 1.0)
         q2 = np.arctan2(s2, c2)
         q1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(l2 * s2, l1 + l2 * c2)
@@ -161,6 +163,11 @@ class _Builder:
         qd = np.linalg.solve(J, v[:, :, None])[:, :, 0]
         qdd = np.linalg.solve(J, (a - _jdot_qd(q, qd, l1, l2))[:, :, None])[:, :, 0]
         self._add(q, qd, qdd, p, v, a, phase, force, T)
+
+    def reach(self) -> str:
+        """The annulus the tip reaches, for the error that a point lies outside it."""
+        return (f"{abs(self.l1 - self.l2):.2f} to {self.l1 + self.l2:.2f} m from the base "
+                "with plant.arm.l1, l2")
 
     def _fk(self, q: np.ndarray) -> np.ndarray:
         return np.array([self.l1 * math.cos(q[0]) + self.l2 * math.cos(q[0] + q[1]),
@@ -221,7 +228,8 @@ def _contact_task(cfg: dict) -> Trajectory:
         try:
             return inverse_kinematics(p[0], b.l1, b.l2, b.elbow)
         except ValueError as e:
-            raise TrajectoryError(f"trajectory leaves the workspace: {e}") from None
+            raise TrajectoryError(f"trajectory leaves the workspace: {e} ({b.reach()}); "
+                                  f"check {b.keys}") from None
 
     q_c = _home(cfg, b)
     b.joint(q_c, ik(s_d, u_off), T_cd, FREE)
@@ -239,12 +247,22 @@ def _contact_task(cfg: dict) -> Trajectory:
     return b.build(task["cycles"])
 
 
+def _path_keys(cfg: dict) -> str:
+    """The keys that place this task's path, so a refusal says what to change."""
+    kind, surface = cfg["task"]["kind"], cfg["plant"]["contact"]["surface"]
+    if kind == "free-motion-2":
+        return "task.free2.center_m and radius_m"
+    if surface == "cylinder":
+        return "plant.cylinder.center_m and radius_m, task.cylinder.*"
+    return "plant.wall.d_believed_m and alpha_rad, task.wall.*"
+
+
 def _home(cfg: dict, b: _Builder) -> np.ndarray:
     home = cfg["task"]["home_m"]
     try:
         return inverse_kinematics(np.array(home), b.l1, b.l2, b.elbow)
     except ValueError as e:
-        raise TrajectoryError(f"task.home_m: {e}") from None
+        raise TrajectoryError(f"task.home_m: {e} ({b.reach()})") from None
 
 
 def _free_motion_1(cfg: dict) -> Trajectory:
@@ -307,8 +325,12 @@ def check(cfg: dict, traj: Trajectory) -> None:
             f"singular point at t = {times[k]:.3f} s (limit task.min_sin_q2 = {min_sin})")
     fast = np.flatnonzero(np.any(np.abs(qd) > qd_max, axis=1))
     if fast.size:
-        raise TrajectoryError(f"trajectory exceeds the joint speed limit "
-                              f"({qd_max:.1f} rad/s) at t = {times[fast[0]]:.3f} s")
+        k = fast[0]
+        j = int(np.argmax(np.abs(qd[k])))
+        raise TrajectoryError(f"trajectory exceeds the joint speed limit at joint {j + 1}: "
+                              f"{abs(qd[k, j]):.1f} rad/s at t = {times[k]:.3f} s, over "
+                              f"{qd_max:.1f} rad/s (plant.motor.speed_limit_rev_s = "
+                              f"{m['speed_limit_rev_s']:g} rev/s)")
     c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
     h = p3 * s2
     tau = np.column_stack((
@@ -327,8 +349,10 @@ def check(cfg: dict, traj: Trajectory) -> None:
         k = rows[0]
         j = int(np.argmax(over[k]))
         raise TrajectoryError(
-            f"trajectory needs {abs(tau[k, j]):.0f} N m at joint {j + 1} at t = {times[k]:.3f} s, "
-            f"over its limit of {limit[j]:.0f} N m (task.torque_margin of the peak)")
+            f"trajectory needs {abs(tau[k, j]):.1f} N m at joint {j + 1} at t = {times[k]:.3f} s, "
+            f"over its limit of {limit[j]:.1f} N m (task.torque_margin "
+            f"{cfg['task']['torque_margin']:g} x plant.motor.torque_limit[{j}] "
+            f"{m['torque_limit'][j]:g} N m)")
 
 
 def _radial(p: np.ndarray, c: np.ndarray) -> np.ndarray:

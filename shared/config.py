@@ -11,6 +11,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from shared.inject import InjectError, parse_injection
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
@@ -155,6 +157,13 @@ def _read_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a config file") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read the config file: {e.strerror or e}") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a TOML file: byte {e.start} is not UTF-8 text"
+                          ) from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: TOML syntax error: {e}") from None
 
@@ -175,35 +184,46 @@ def _type_name(v: Any) -> str:
     return type(v).__name__
 
 
+def _got(v: Any) -> str:
+    """The type of v, and v itself when it is a short scalar (the user sees what was read)."""
+    if isinstance(v, (list, dict)):
+        return _type_name(v)
+    text = repr(v)
+    return f"{_type_name(v)} {text}" if len(text) <= 40 else _type_name(v)
+
+
 def _coerce_scalar(where: str, key: str, default: Any, value: Any) -> Any:
     """Check one scalar against its default's type; ints are accepted for floats."""
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ConfigError(f"{where}: {key}: expected a boolean, got {_type_name(value)}")
+            raise ConfigError(f"{where}{key}: expected a boolean, got {_got(value)}")
         return value
     if isinstance(default, int):
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: {key}: expected an integer, got {_type_name(value)}")
+            raise ConfigError(f"{where}{key}: expected an integer, got {_got(value)}")
         return value
     if isinstance(default, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: {key}: expected a number, got {_type_name(value)}")
-        value = float(value)
+            raise ConfigError(f"{where}{key}: expected a number, got {_got(value)}")
+        try:
+            value = float(value)
+        except OverflowError:
+            raise ConfigError(f"{where}{key}: {value} is too large for a number") from None
         if not math.isfinite(value):
-            raise ConfigError(f"{where}: {key}: must be finite, got {value}")
+            raise ConfigError(f"{where}{key}: must be finite, got {value}")
         return value
     if isinstance(default, str):
         if not isinstance(value, str):
-            raise ConfigError(f"{where}: {key}: expected a string, got {_type_name(value)}")
+            raise ConfigError(f"{where}{key}: expected a string, got {_got(value)}")
         return value
-    raise ConfigError(f"{where}: {key}: unsupported default type")  # pragma: no cover
+    raise ConfigError(f"{where}{key}: unsupported default type")  # pragma: no cover
 
 
 def _check_range(where: str, key: str, value: Any) -> None:
     if key == "inject.events":
         for text in value:
             try:
-                parse_injection(text, f"{where}: {key}:")
+                parse_injection(text, f"{where}{key}:")
             except InjectError as e:
                 raise ConfigError(str(e)) from None
     if key in _CHOICES:
@@ -211,7 +231,7 @@ def _check_range(where: str, key: str, value: Any) -> None:
         for item in items:
             if item not in _CHOICES[key]:
                 valid = ", ".join(sorted(_CHOICES[key]))
-                raise ConfigError(f"{where}: {key}: {item!r} is not one of {valid}")
+                raise ConfigError(f"{where}{key}: {item!r} is not one of {valid}")
     if key not in _RANGES:
         return
     lo, hi, lo_inclusive = _RANGES[key]
@@ -219,9 +239,9 @@ def _check_range(where: str, key: str, value: Any) -> None:
     for item in items:
         if lo is not None and (item < lo or (item == lo and not lo_inclusive)):
             rel = ">=" if lo_inclusive else ">"
-            raise ConfigError(f"{where}: {key}: must be {rel} {lo}, got {item}")
+            raise ConfigError(f"{where}{key}: must be {rel} {lo}, got {item}")
         if hi is not None and item > hi:
-            raise ConfigError(f"{where}: {key}: must be <= {hi}, got {item}")
+            raise ConfigError(f"{where}{key}: must be <= {hi}, got {item}")
 
 
 def _flatten(value: list[Any]) -> Iterable[Any]:
@@ -235,22 +255,22 @@ def _flatten(value: list[Any]) -> Iterable[Any]:
 def _coerce(where: str, key: str, default: Any, value: Any) -> Any:
     if isinstance(default, list):
         if not isinstance(value, list):
-            raise ConfigError(f"{where}: {key}: expected a list, got {_type_name(value)}")
+            raise ConfigError(f"{where}{key}: expected a list, got {_got(value)}")
         if key in _FREE_LENGTH:
             if not value and key not in _MAY_BE_EMPTY:
-                raise ConfigError(f"{where}: {key}: must not be empty")
+                raise ConfigError(f"{where}{key}: must not be empty")
             proto = _MAY_BE_EMPTY[key] if key in _MAY_BE_EMPTY else default[0]
             out = [_coerce(where, f"{key}[{i}]", proto, v) for i, v in enumerate(value)]
         else:
             if len(value) != len(default):
                 raise ConfigError(
-                    f"{where}: {key}: expected {len(default)} items, got {len(value)}"
+                    f"{where}{key}: expected {len(default)} items, got {len(value)}"
                 )
             out = [_coerce(where, f"{key}[{i}]", d, v) for i, (d, v) in
                    enumerate(zip(default, value, strict=True))]
         return out
     if isinstance(default, dict):  # pragma: no cover - tables are merged, not coerced
-        raise ConfigError(f"{where}: {key}: expected a table")
+        raise ConfigError(f"{where}{key}: expected a table")
     return _coerce_scalar(where, key, default, value)
 
 
@@ -258,10 +278,10 @@ def _merge(where: str, base: dict[str, Any], update: Mapping[str, Any], prefix: 
     for k, v in update.items():
         key = f"{prefix}{k}"
         if k not in base:
-            raise ConfigError(f"{where}: {key}: unknown key")
+            raise ConfigError(f"{where}{key}: unknown key")
         if isinstance(base[k], dict):
             if not isinstance(v, dict):
-                raise ConfigError(f"{where}: {key}: expected a table, got {_type_name(v)}")
+                raise ConfigError(f"{where}{key}: expected a table, got {_got(v)}")
             _merge(where, base[k], v, f"{key}.")
         else:
             value = _coerce(where, key, base[k], v)
@@ -276,6 +296,8 @@ def _parse_override(item: str) -> tuple[str, Any]:
     key = key.strip()
     if not key:
         raise ConfigError(f"--set {item}: empty key")
+    if any(not part.strip() for part in key.split(".")):
+        raise ConfigError(f"--set {item}: malformed key {key!r} (an empty part between dots)")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
@@ -303,20 +325,70 @@ def defaults() -> dict[str, Any]:
         raw = _read_toml(DEFAULTS_FILE)
         # The defaults validate against their own ranges too.
         checked = copy.deepcopy(raw)
-        _merge(str(DEFAULTS_FILE), checked, raw, "")
+        _merge(f"{DEFAULTS_FILE}: ", checked, raw, "")
         _DEFAULTS_CACHE = checked
     return copy.deepcopy(_DEFAULTS_CACHE)
 
 
 def load_config(
-    files: Iterable[str | Path] = (), overrides: Iterable[str] = ()
+    files: Iterable[str | Path] = (), overrides: Iterable[str] = (),
+    flags: Iterable[tuple[str, str]] = (),
 ) -> dict[str, Any]:
-    """Defaults, then each file in order, then each ``key=value`` override."""
+    """Defaults, then each file in order, then each (flag, ``key=value``) of flags (a
+    command-line flag that sets a key: its errors name the flag the user typed), then
+    each ``key=value`` override; then the checks that span several keys."""
     cfg = defaults()
     for f in files:
         path = Path(f)
-        _merge(str(path), cfg, _read_toml(path), "")
+        _merge(f"{path}: ", cfg, _read_toml(path), "")
+    for flag, item in flags:
+        key, value = _parse_override(item)
+        _merge(f"{flag}: ", cfg, _nest(key, value), "")
     for item in overrides:
         key, value = _parse_override(item)
-        _merge(f"--set {key}", cfg, _nest(key, value), "")
+        _merge("--set ", cfg, _nest(key, value), "")
+    _check_together(cfg)
     return cfg
+
+
+def _check_together(cfg: dict[str, Any]) -> None:
+    """Values each in range that cannot work together: caught here, by name, rather than
+    as a fault (or a silently different run) once the processes are up."""
+    limits = cfg["servo"]["joint_limits_rad"]
+    for j, (lo, hi) in enumerate(limits):
+        if not lo < hi:
+            raise ConfigError(f"servo.joint_limits_rad[{j}]: the lower limit {lo} must be "
+                              f"below the upper {hi}")
+    task, contact = cfg["task"], cfg["plant"]["contact"]
+    kind, surface = task["kind"], contact["surface"]
+    if kind == "free-motion-1":
+        for name in ("home_rad", "target_rad"):
+            for j, q in enumerate(task["free1"][name]):
+                lo, hi = limits[j]
+                if not lo < q < hi:
+                    raise ConfigError(
+                        f"task.free1.{name}[{j}] = {q} rad is past joint {j + 1}'s limit "
+                        f"switches (servo.joint_limits_rad[{j}] = [{lo}, {hi}])")
+    # the planner follows plant.contact.surface: without it a cylinder task is a wall run
+    if kind == "cylinder" and surface != "cylinder":
+        raise ConfigError("task.kind = 'cylinder' needs plant.contact.surface = 'cylinder' "
+                          f"(the plan follows that surface), got {surface!r}")
+    if "cylinder" in (kind, surface):
+        c, r = cfg["plant"]["cylinder"]["center_m"], cfg["plant"]["cylinder"]["radius_m"]
+        if math.hypot(c[0], c[1]) <= r:
+            raise ConfigError(f"plant.cylinder: the cylinder (centre {c} m, radius {r} m) "
+                              "encloses the arm's base axis; the robot works outside it")
+    if kind in ("wall", "cylinder"):
+        # A-B holds the preload ramp and then the pressing: with one tick the second part
+        # would last zero ticks and the planner's quintic would divide by zero
+        group = "cylinder" if surface == "cylinder" else "wall"
+        g = task[group]
+        scale = 1.0 if task["speed"] == "low" else g["high_speed_time_scale"]
+        t_ab, period = g["segment_times_s"][2] * scale, cfg["servo"]["period_s"]
+        if t_ab < 2 * period:
+            raise ConfigError(
+                f"task.{group}.segment_times_s[2]: the contact segment A-B lasts {t_ab:g} s "
+                f"at {task['speed']} speed, under two servo periods ({2 * period:g} s)")
+    if np.linalg.cond(np.array(cfg["plant"]["sensor"]["calibration"])) > 1e12:
+        raise ConfigError("plant.sensor.calibration: the matrix is singular (the plant "
+                          "inverts it to turn the wrench into gauge volts)")
