@@ -68,6 +68,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
     log = _Log(rec)
     bells: dict[str, Doorbell] = {}
+    deaths: _DeathWatch | None = None
     try:
         for name, parts in lay.items():
             boards[name] = Board.create(f"{token}_{name}", parts)
@@ -89,6 +90,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
         log.boxes = [(p, getattr(tel, p)) for p in PROCESSORS]
         dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"], cfg["run"]["dsp_watchdog_s"],
                         log)
+        deaths = _DeathWatch(procs, clock, bells)
         # The handshake: every processor attached, built and ready before time starts.
         while not all(int(getattr(clock, f"hb_{p}").read()[0]) > 0 for p in PROCESSORS):
             log.pump()
@@ -150,6 +152,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
             _stop(procs, log)
         raise
     finally:
+        if deaths is not None:
+            deaths.close()
         if rec is not None:
             rec.close()
         for b in boards.values():
@@ -266,6 +270,54 @@ class _MemorySampler:
             self.peak = now
 
 
+class _DeathWatch:
+    """A thread that blocks on the processors' exit sentinels and raises the abort flag
+    the moment one dies, so the servo's zero torque does not wait for the recording loop
+    (which may be busy compressing a chunk). The main loop then names the dead one.
+    It writes the same registers the main thread writes on a fault (faulted, abort):
+    both write the same values, and the abort flag only ever goes from 0 to 1."""
+
+    def __init__(self, procs: dict[str, mp.Process], clock: Board,
+                 bells: dict[str, Doorbell]) -> None:
+        import sys
+        import threading
+
+        self.procs, self.clock, self.bells = procs, clock, bells
+        self._stop_r, self._stop_w = os.pipe()
+        # the main thread must hand over the GIL promptly when a death wakes this one
+        self._interval = sys.getswitchinterval()
+        sys.setswitchinterval(min(self._interval, 5e-4))
+        self._thread = threading.Thread(target=self._watch, name="death-watch", daemon=True)
+        self._thread.start()
+
+    def _watch(self) -> None:
+        from multiprocessing.connection import wait
+
+        alive = {proc.sentinel: name for name, proc in self.procs.items()}
+        while alive:
+            ready = wait([*alive, self._stop_r])
+            if self._stop_r in ready:
+                return
+            for sentinel in ready:
+                name = alive.pop(sentinel)
+                code = self.procs[name].exitcode
+                if code not in (0, None) and int(self.clock.abort.read()[0]) == 0:
+                    self.clock.faulted.write(np.int64(PROCESSORS.index(name) + 1))
+                    self.clock.abort.write(np.int64(1))  # sync: every processor stops on it
+                    for bell in self.bells.values():
+                        bell.ring()
+                    return
+
+    def close(self) -> None:
+        import sys
+
+        os.write(self._stop_w, b"x")
+        self._thread.join(2)
+        os.close(self._stop_r)
+        os.close(self._stop_w)
+        sys.setswitchinterval(self._interval)
+
+
 class _Watchdog:
     """Names the processor that died (its exit status, and its own last word if it
     managed one), or hung: its heartbeat stood still for limit_s (a waiting processor
@@ -284,6 +336,12 @@ class _Watchdog:
 
     def check(self) -> None:
         done = self.log.done
+        faulted = int(self.clock.faulted.read()[0])  # the death watch saw one die first
+        if faulted and self.procs[PROCESSORS[faulted - 1]].exitcode not in (None, 0):
+            p = PROCESSORS[faulted - 1]
+            why = self.log.errors.get(p)
+            raise RigFaultError(p, f"{p} exited with status {self.procs[p].exitcode} during "
+                                "the run" + (f": {why}" if why else ""))
         for p, proc in self.procs.items():
             if p not in done and proc.exitcode not in (None, 0):
                 why = self.log.errors.get(p)

@@ -33,8 +33,8 @@ def main(spec: RunSpec) -> None:
     table = rows_to_table(RingReader(servo.table).read(), spec.cfg["servo"]["period_s"])
     stage = ServoStage(spec.cfg, table, peer.sink)
     injector = Injector(spec.cfg, "servo_dsp", peer.sink)
-    now = [0]  # rig time of the tick in hand, for a safe stop under an abort
-    with peer.supervised(on_abort=lambda: _stop_under_abort(peer, stage, now[0])):
+    now = [lambda: 0]  # rig time now, for a safe stop under an abort
+    with peer.supervised(on_abort=lambda: _stop_under_abort(peer, stage, now[0]())):
         start = peer.ready()
         run = _run_wall if peer.wall else _run_virtual
         timing = run(spec, peer, stage, injector, now, start)
@@ -70,8 +70,8 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injecto
     field = RingReader(servo.field)
     estop = servo.estop
     T = stage.period_ns
+    now[0] = lambda: stage.core.period_ns * peer.watermark("servo_dsp")  # lock-step time
     for k in range(spec.n_ticks):
-        now[0] = k * T
         peer.wait("plant", k)  # the resolver reading of tick k (published before the host's)
         # the field writes landed by t_k; the host is computing once the DSP is at t_k
         peer.wait("host", k - 1, lambda k=k: peer.watermark("force_dsp") >= k)
@@ -102,13 +102,13 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, 
     field = RingReader(servo.field, latest_only=True)
     estop = servo.estop
     pacer = peer.pacer(start)
+    now[0] = pacer.now
     T = to_ns(spec.cfg["servo"]["period_s"])
     dt = to_ns(spec.cfg["servo"]["compute_time_s"])
     row = None
     stale = 0
     for k in range(spec.n_ticks):
         pacer.sleep_until(k * T, record=False)
-        now[0] = pacer.now()
         rows = resolver.read()  # the registers as they are now
         if rows.size:
             row = rows[-1:]

@@ -17,8 +17,9 @@ import numpy as np
 # Sleep this close to a deadline, then spin: the kernel's wake-up after a sleep is tens
 # of microseconds late even with a tight timer slack, and a short spin costs little.
 SPIN_NS = 20_000
-# Longest single sleep, so an abort is seen promptly.
-_NAP_S = 0.01
+# Longest single sleep, so an abort is seen promptly: the servo, asleep between ticks,
+# must see the launcher's abort and send its zero torque within two periods of a fault.
+_NAP_S = 0.001
 _PR_SET_TIMERSLACK = 29
 
 

@@ -152,7 +152,8 @@ def test_each_interlock_trips_the_safe_stop(event, code, words, tmp_path):
     err, msgs, _ = _faulted_run(_cfg(_inject(event)), tmp_path, "servo_dsp")
     assert words in str(err)
     k = _safe_stop(msgs, code, words)
-    first = 2.0 + (0.096 if code == FAULT_SATURATION else 0.0)  # 25 ticks saturated
+    # torque saturation trips when it has lasted servo.saturation_trip_s (0.5 s)
+    first = 2.0 + (0.5 - T_S if code == FAULT_SATURATION else 0.0)
     assert first <= k * T_S <= first + 2 * T_S
 
 
