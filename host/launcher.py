@@ -300,13 +300,26 @@ class _DeathWatch:
                 return
             for sentinel in ready:
                 name = alive.pop(sentinel)
-                code = self.procs[name].exitcode
-                if code not in (0, None) and int(self.clock.abort.read()[0]) == 0:
-                    self.clock.faulted.write(np.int64(PROCESSORS.index(name) + 1))
-                    self.clock.abort.write(np.int64(1))  # sync: every processor stops on it
-                    for bell in self.bells.values():
-                        bell.ring()
-                    return
+                if not self._failed(self.procs[name].pid) or int(self.clock.abort.read()[0]):
+                    continue
+                self.clock.faulted.write(np.int64(PROCESSORS.index(name) + 1))
+                self.clock.abort.write(np.int64(1))  # sync: every processor stops on it
+                for bell in self.bells.values():
+                    bell.ring()
+                return
+
+    @staticmethod
+    def _failed(pid: int) -> bool:
+        """Whether the process that just ended failed (killed, or a non-zero status). Its
+        status is peeked (WNOWAIT), not collected: the main thread's join reaps it, and
+        two threads reaping one child race (the loser sees no status at all)."""
+        try:
+            info = os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+        except ChildProcessError:  # already reaped by the main thread: it saw the status
+            return False
+        if info is None:
+            return False
+        return info.si_code != os.CLD_EXITED or info.si_status != 0
 
     def close(self) -> None:
         import sys

@@ -115,7 +115,7 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, 
         if row is None:
             raise RuntimeError("servo_dsp: no resolver reading at the first tick")
         if int(row["k"][0]) < k - 1:  # older than a period: the plant fell behind
-            stale += 1
+            stale += 1  # (counted here, not in the core: the lock-step clocks cannot lag)
         writes = field.read()
         actions = injector.fire(k * T)
         _inject(actions, stage)
@@ -125,6 +125,10 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, 
         motor.torque.write(torque)  # sync: the ring's head moves after the slot is whole
         if "flood" in actions:
             flood(motor.torque, torque)
+        behind = k - int(row["k"][0])
+        if stage.core.tripped_at == k and behind > 1:  # say what the real cause may be
+            stage.core.fault_detail += (f" (the resolver reading was {behind} ticks old: the "
+                                        "plant is behind real time, the machine overloaded)")
         pacer.finished((k + 1) * T)
         if stage.core.stopped(k):
             break
