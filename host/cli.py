@@ -134,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_flags(run)
     _add_bench(sub)
     _add_latency_parser(sub)
+    _add_sweep_parser(sub)
     return parser
 
 
@@ -540,6 +541,78 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 _COMMANDS["report"] = _cmd_report
+
+
+def _add_sweep_parser(sub: argparse._SubParsersAction) -> None:
+    sw = sub.add_parser(
+        "sweep", help="many rig runs over a grid or random design of config values, "
+        "one table",
+        description="Run one rig run per point of SPEC.toml's design (grid: every "
+        "combination of the axes; random: N points drawn with a seed) over any of mode, "
+        "experiment, the other `rig run` flags and dotted config keys. Every point's config "
+        "is checked before the first run. Writes OUT/results.csv (one row per point, in "
+        "spec order), OUT/timing.csv (wall time and memory, which differ run to run) and "
+        "OUT/points/ID/summary.json, ID a hash of the point's resolved config: a re-run "
+        "skips the points already done and runs the changed or failed ones. A failed point "
+        "is a row with status failed and its error; the exit status is 1 if any failed. "
+        "See docs/sweep.md.")
+    sw.add_argument("spec", metavar="SPEC.toml", help="the sweep spec (docs/sweep.md; "
+                    "example: config/sweeps/modes-zeta-seeds.toml)")
+    sw.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep-SPEC, "
+                    "SPEC the spec file's name)")
+    sw.add_argument("--workers", type=_positive_int("--workers"), metavar="N",
+                    help="local worker processes (default: one per core)")
+    sw.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                    help="run the points on this Dask scheduler's workers instead of "
+                    "locally (they need this package, at the same version)")
+    sw.add_argument("--logs", action="store_true",
+                    help="also write each point's run.mcap into its folder (about 3.5 MB a "
+                    "cycle; with --scheduler the workers must see OUT on a shared disk)")
+    sw.add_argument("--json", action="store_true",
+                    help="print the results table as JSON on stdout")
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from host import sweep
+
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("rig sweep: --workers is for the local pool; a cluster brings its "
+                         "own workers")
+    spec = sweep.load_spec(args.spec)
+    out = Path(args.out or f"runs/sweep-{Path(args.spec).stem}")
+    todo = sweep.pending(spec, out)
+    workers = args.workers or sweep.local_workers()
+    if (args.scheduler is None and workers > 1
+            and any(p.cfg["run"]["clock"] == "wall" for p in todo)):
+        print("warning: rig sweep: wall-clock points running side by side share the cores; "
+              "use --workers 1 for lateness figures of an unloaded machine", file=sys.stderr)
+    with tqdm(total=len(todo), desc="sweep", unit="point", file=sys.stderr, disable=None,
+              leave=False) as bar:
+        def progress(p: sweep.Point, res: dict) -> None:
+            if res["status"] != "done":
+                bar.write(f"failed: point {p.id} ({p.describe()}): {res['error']}",
+                          file=sys.stderr)
+            bar.update()
+
+        outcome = sweep.run_sweep(spec, out, workers, args.scheduler, args.logs, progress)
+    rows, _ = sweep.table(spec, out)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        failed = sum(1 for r in rows if r["status"] != "done")
+        where = f"on {args.scheduler}" if args.scheduler else f"{workers} local workers"
+        dup = f" ({spec.duplicates} duplicates merged)" if spec.duplicates else ""
+        print(f"{spec.path}: {len(rows)} points{dup}, {len(rows) - failed} done, {failed} "
+              f"failed; {len(outcome.ran)} run now ({where}), {len(outcome.skipped)} "
+              "already done")
+        print(f"  table: {out / 'results.csv'}, timing: {out / 'timing.csv'}, "
+              f"summaries: {out / 'points'}/ID/summary.json")
+    return 1 if any(r["status"] != "done" for r in rows) else 0
+
+
+_COMMANDS["sweep"] = _cmd_sweep
 
 
 def main(argv: Sequence[str] | None = None) -> int:
