@@ -560,7 +560,7 @@ def _add_sweep_parser(sub: argparse._SubParsersAction) -> None:
                     "example: config/sweeps/modes-zeta-seeds.toml)")
     sw.add_argument("--out", metavar="DIR", help="output folder (default runs/sweep-SPEC, "
                     "SPEC the spec file's name)")
-    sw.add_argument("--workers", type=_positive_int("--workers"), metavar="N",
+    sw.add_argument("--workers", type=_positive_int(), metavar="N",
                     help="local worker processes (default: one per core)")
     sw.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                     help="run the points on this Dask scheduler's workers instead of "

@@ -18,7 +18,6 @@ import math
 import multiprocessing as mp
 import os
 import random
-import re
 import signal
 import subprocess
 import sys
@@ -43,7 +42,6 @@ FLAG_KEYS: dict[str, str] = {
 }
 # Axes that choose a config file layer, as --experiment and --mode do.
 LAYER_AXES = ("experiment", "mode")
-MODES = (1, 2, 3, 4, 5)
 DESIGNS = ("grid", "random")
 # How an axis may be written besides a plain list of values, per design.
 GENERATORS = {"grid": ("values", "integers", "linspace"),
@@ -53,8 +51,6 @@ _ALL_GENERATORS = frozenset(GENERATORS["grid"] + GENERATORS["random"])
 # so they go to timing.csv and stay out of results.csv (which must compare equal).
 MACHINE_KEYS = ("wall_time_s", "startup_s", "realtime_factor", "peak_rss_mb", "pss_mb",
                 "rig_pss_mb")
-# Columns a failed point still gets, from its config (the first keys of summary.json).
-IDENTITY = ("experiment", "mode", "control", "clock", "zeta_m", "seed")
 
 
 @dataclass(frozen=True)
@@ -229,22 +225,28 @@ def design_points(path: Path, design: str, axes: dict[str, Any], n: int | None =
             for _ in range(n or 0)]
 
 
+def modes() -> list[int]:
+    """The integration modes there are files for in config/modes."""
+    return sorted(int(p.stem[4:]) for p in (CONFIG_DIR / "modes").glob("mode*.toml")
+                  if p.stem[4:].isdigit())
+
+
 def point_config(values: dict[str, Any], files: Iterable[Path] = ()) -> dict:
     """The resolved config of one point, layered as `rig run` layers its flags: defaults <
     experiment < mode < the spec's config files < flag-named values < dotted keys."""
     layers: list[Path] = []
     if "experiment" in values:
         name = values["experiment"]
-        path = CONFIG_DIR / "experiments" / f"{name}.toml"
-        if not isinstance(name, str) or "/" in name or not path.exists():
-            valid = ", ".join(sorted(p.stem for p in (CONFIG_DIR / "experiments")
-                                     .glob("*.toml")))
-            raise ConfigError(f"experiment: unknown experiment {name!r}; valid: {valid}")
-        layers.append(path)
+        known = sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.toml"))
+        if name not in known:  # by name only: "../rig" must not reach another file
+            raise ConfigError(f"experiment: unknown experiment {name!r}; valid: "
+                              + ", ".join(known))
+        layers.append(CONFIG_DIR / "experiments" / f"{name}.toml")
     if "mode" in values:
-        mode = values["mode"]
-        if isinstance(mode, bool) or mode not in MODES:
-            raise ConfigError(f"mode: unknown mode {mode!r}; valid: 1, 2, 3, 4, 5")
+        mode, valid_modes = values["mode"], modes()
+        if isinstance(mode, bool) or mode not in valid_modes:
+            raise ConfigError(f"mode: unknown mode {mode!r}; valid: "
+                              + ", ".join(map(str, valid_modes)))
         layers.append(CONFIG_DIR / "modes" / f"mode{mode}.toml")
     layers.extend(files)
     sets = [f"{FLAG_KEYS[k]}={_toml_value(v)}" for k, v in values.items() if k in FLAG_KEYS]
@@ -311,11 +313,11 @@ def load_spec(path: str | Path) -> Spec:
     for name in base:
         _check_name(f"{path}: base", name)
     for name in axes:
+        if name == "config":
+            raise ConfigError(f"{path}: axes.config: config files are a [base] setting")
         _check_name(f"{path}: axes", name)
         if name in base:
             raise ConfigError(f"{path}: axes.{name}: also set in [base]; keep it in one")
-        if name == "config":
-            raise ConfigError(f"{path}: axes.config: config files are a [base] setting")
 
     points: list[Point] = []
     seen: set[str] = set()
@@ -324,7 +326,7 @@ def load_spec(path: str | Path) -> Spec:
         try:
             cfg = point_config({**base, **values}, files)
         except ConfigError as e:
-            msg = re.sub(r"^--set [^:]*: ", "", str(e))  # the key follows anyway
+            msg = str(e).removeprefix("--set ")  # the key follows
             where = ", ".join(f"{k}={_show(v)}" for k, v in values.items())
             raise ConfigError(f"{path}: point {i} ({where}): {msg}") from None
         pid = point_id(cfg)
@@ -558,6 +560,7 @@ def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def _identity(cfg: dict) -> dict[str, Any]:
+    """The columns a failed point still gets, from its config (summary.json's first keys)."""
     return {"experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
             "control": cfg["servo"]["control"], "clock": cfg["run"]["clock"],
             "zeta_m": cfg["plant"]["wall"]["zeta_m"], "seed": cfg["run"]["seed"]}

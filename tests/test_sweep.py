@@ -67,7 +67,7 @@ def _rows_of(path):
 
 
 def test_local_cluster_gives_the_same_table(local, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed
     spec, out, _ = local
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None, timeout=60) as cluster:
@@ -217,6 +217,5 @@ def test_grid_generators_and_layering(tmp_path):
 
 
 def test_an_unreachable_scheduler_is_a_config_error():
-    pytest.importorskip("distributed")
     with pytest.raises(sweep.ConfigError, match="cannot reach the Dask scheduler"):
         sweep.connect("tcp://127.0.0.1:1", timeout_s=1.0)
