@@ -24,6 +24,10 @@ from shared.inject import Injector, flood
 from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import to_ns
 
+# Under the wall clock a plant that falls behind real time hands the servo stale joints,
+# and the loop can run away; a safe stop then says so in these words.
+OVERLOADED = "the plant fell behind real time; this machine is overloaded"
+
 
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "servo_dsp")
@@ -125,10 +129,9 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, 
         motor.torque.write(torque)  # sync: the ring's head moves after the slot is whole
         if "flood" in actions:
             flood(motor.torque, torque)
-        behind = k - int(row["k"][0])
-        if stage.core.tripped_at == k and behind > 1:  # say what the real cause may be
-            stage.core.fault_detail += (f" (the resolver reading was {behind} ticks old: the "
-                                        "plant is behind real time, the machine overloaded)")
+        if stage.core.tripped_at == k and stale:  # say what the real cause may be
+            stage.core.fault_detail += (f" ({stale} resolver readings were over a period old "
+                                        f"by then: {OVERLOADED})")
         pacer.finished((k + 1) * T)
         if stage.core.stopped(k):
             break

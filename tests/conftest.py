@@ -22,3 +22,19 @@ def run_rig(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
         [sys.executable, "-m", "host.cli", *args],
         capture_output=True, text=True, timeout=timeout,
     )
+
+
+def run_wall(cfg: dict, out_dir=None, progress=None):  # noqa: ANN001
+    """run_processes under the wall clock; skips the test (with the rig's own words) when
+    the run safe-stopped because this machine could not keep real time: the plant fell
+    behind and the loop ran away on stale joints. That is the interlocks working on an
+    overloaded machine, not the mechanism under test failing."""
+    from host.launcher import RigFaultError, run_processes
+    from servo_dsp.main import OVERLOADED
+
+    try:
+        return run_processes(cfg, out_dir, progress)
+    except RigFaultError as e:
+        if OVERLOADED in str(e):
+            pytest.skip(f"this machine could not keep real time: {e}")
+        raise

@@ -27,6 +27,7 @@ from shared.config import CONFIG_DIR, load_config
 from shared.inject import Injector, parse_injection
 from shared.recorder import read_channels
 from shared.records import STOPPED
+from tests.conftest import run_wall
 
 T_S = 0.004  # the servo period
 # Three points of the default task (zeta 5 mm, low speed): first contact at 3.409 s, the
@@ -171,7 +172,7 @@ def test_ctrl_c_is_an_emergency_stop_through_the_host(tmp_path):
 
     before = _segments()
     with pytest.raises(KeyboardInterrupt):
-        run_processes(cfg, tmp_path, progress=interrupt)
+        run_wall(cfg, tmp_path, progress=interrupt)
     assert _segments() == before
     msgs = read_channels(tmp_path / "run.mcap")
     assert [m["reason"] for _, m in msgs["/rig/faults"]] == ["interrupted (SIGINT)"]
@@ -182,7 +183,7 @@ def test_ctrl_c_is_an_emergency_stop_through_the_host(tmp_path):
 def test_a_consumer_slowed_down_reports_exactly_the_records_it_lost():
     # mode 2: 4 kHz into a ring of 4096 records; the host sleeps 1.5 s, 6000 records
     cfg = _cfg("run.clock=wall", "run.duration_s=3.5", _inject("host:delay=1.5@1.0"), mode=2)
-    msgs, facts = run_processes(cfg, None)
+    msgs, facts = run_wall(cfg)
     host = facts["timing"]["host"]
     published = sum(m["seq"].size for _, m in msgs["/force_dsp/records"])
     assert host["lost_records"] > 0

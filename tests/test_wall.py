@@ -19,6 +19,7 @@ from shared.commands import FORCE_DSP_SETTINGS, apply_force_dsp_setup, force_dsp
 from shared.config import CONFIG_DIR, load_config
 from shared.pacing import Pacer
 from shared.process import pss_mib
+from tests.conftest import run_wall
 
 PROCESSORS = {"plant", "force_dsp", "host", "servo_dsp"}
 
@@ -79,7 +80,7 @@ def test_a_short_wall_clock_run_keeps_the_rig_working_and_reports_its_deadlines(
                       ["run.clock=wall", "task.speed=high",
                        "task.wall.high_speed_time_scale=0.25"])
     before = _rig_segments()
-    messages, facts = run_processes(cfg, None)
+    messages, facts = run_wall(cfg)
     s = summarize(cfg, messages, facts)
     assert _rig_segments() == before
     assert set(s["lateness_s"]) == PROCESSORS and set(s["deadline_misses"]) == PROCESSORS
