@@ -76,10 +76,11 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
 
 
 def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():
-    cfg = _cfg(2, "task.cycles=1", "run.seed=11")
+    # through the impact (first contact near 3.4 s), which is where the runs could part
+    cfg = _cfg(2, "task.cycles=1", "run.seed=11", "run.duration_s=4.5")
     a, fa = run_processes(cfg, None)
     assert set(fa["peak_rss_mb"]) == {"plant", "force_dsp", "host", "servo_dsp", "launcher"}
     b, _ = run_processes(cfg, None)
     assert channels_equal(a, b) == []
-    c, _ = run_processes(_cfg(2, "task.cycles=1", "run.seed=12"), None)
+    c, _ = run_processes(_cfg(2, "task.cycles=1", "run.seed=12", "run.duration_s=4.5"), None)
     assert "/force_dsp/records" in channels_equal(a, c)  # the sensor noise changed
