@@ -27,6 +27,7 @@ class ForwarderCore:
         self.forward_ns = to_ns(h["forward_time_s"])
         self.filter = make_filter(cfg, HOST)  # None: the records' forces as they are
         self.seq = 0
+        self._pend = np.zeros(1, np.uint32)  # flags of records after the last write
 
     def poll_time(self, publish_ns: np.ndarray) -> np.ndarray:
         """The first poll at or after each publication."""
@@ -39,12 +40,12 @@ class ForwarderCore:
         out = np.empty(records.size, FORCE_FIELD)
         f = self.filter
         if f is None:
-            m = _forward(records, self.poll_ns, self.forward_ns, self.seq, out)
+            m = _forward(records, self.poll_ns, self.forward_ns, self.seq, self._pend, out)
         else:
             index, value, window = check_output(f, records.size, f.filter(_samples((
                 records["sample_ns"], records["wrench"], records["count"]))))
             m = _writes(records, index, value, window, self.poll_ns, self.forward_ns,
-                        self.seq, out)
+                        self.seq, self._pend, out)
             if m < 0:
                 raise RuntimeError(f"host.filter {f.setup.path} returned an index that is "
                                    f"not increasing within 0..{records.size - 1}")
@@ -65,8 +66,8 @@ class ForwarderCore:
 
 
 @njit(cache=True)
-def _forward(records: np.ndarray, poll_ns: int, forward_ns: int, seq0: int, out: np.ndarray
-             ) -> int:
+def _forward(records: np.ndarray, poll_ns: int, forward_ns: int, seq0: int,
+             pend: np.ndarray, out: np.ndarray) -> int:
     """The field writes of unfiltered records, in one call."""
     n = records.shape[0]
     value = np.empty((n, 6))
@@ -74,7 +75,7 @@ def _forward(records: np.ndarray, poll_ns: int, forward_ns: int, seq0: int, out:
         for j in range(6):
             value[i, j] = records[i].wrench[j]
     return _writes(records, np.arange(n), value, np.ones(n, np.int32), poll_ns, forward_ns,
-                   seq0, out)
+                   seq0, pend, out)
 
 
 @njit(cache=True)
@@ -88,18 +89,26 @@ def landed(writes: np.ndarray, t_ns: int) -> int:
 
 @njit(cache=True)
 def _writes(records: np.ndarray, index: np.ndarray, value: np.ndarray, window: np.ndarray,
-            poll_ns: int, forward_ns: int, seq0: int, out: np.ndarray) -> int:
-    """One write per poll that found filter outputs: the newest output's value, written
-    forward_ns after the poll (the first poll at or after the publication of the record it
-    follows, records[index[j]]). -1 if the index does not increase within the records."""
-    m = 0
+            poll_ns: int, forward_ns: int, seq0: int, pend: np.ndarray, out: np.ndarray
+            ) -> int:
+    """One write per poll that found filter outputs: the newest output's value and the
+    flags of every record since the previous write (none is lost; pend[0] holds those of
+    records after a batch's last output), written forward_ns after the poll (the first
+    poll at or after the publication of the record the output follows, records[index[j]]).
+    -1 if the index does not increase within the records."""
     n = index.shape[0]
     prev = -1
     for j in range(n):
         if index[j] <= prev or index[j] >= records.shape[0]:
             return -1
         prev = index[j]
+    m = 0
+    i = 0  # records whose flags are taken
+    flags = np.uint32(pend[0])
     for j in range(n):
+        while i <= index[j]:
+            flags |= records[i].flags
+            i += 1
         r = records[index[j]]
         poll = -(-r.publish_ns // poll_ns) * poll_ns
         if j + 1 < n:
@@ -112,6 +121,11 @@ def _writes(records: np.ndarray, index: np.ndarray, value: np.ndarray, window: n
         for c in range(3):
             out[m].force[c] = value[j, c]
         out[m].window = window[j]
-        out[m].flags = r.flags
+        out[m].flags = flags
+        flags = np.uint32(0)
         m += 1
+    while i < records.shape[0]:
+        flags |= records[i].flags
+        i += 1
+    pend[0] = flags
     return m

@@ -18,18 +18,23 @@ packages themselves never import one another.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from force_dsp.stage import ForceDspStage
+from host.faults import RigFaultError
 from host.stage import HostStage
 from host.trajectory import generate
 from plant.stage import PlantStage
+from servo_dsp.core import law_class
 from servo_dsp.stage import ServoStage
+from shared.boards import layouts
 from shared.config import ConfigError
+from shared.force_filter import FORCE_DSP, HOST, make_filter
 from shared.records import to_ns
-from shared.telemetry import Batcher
+from shared.telemetry import RIG_FAULTS, Batcher
 
 Sink = Callable[[str, int, dict], None]
 
@@ -38,18 +43,73 @@ LOG_BATCH_S = 0.1
 
 
 def check_timing(cfg: dict) -> None:
-    """The schedule needs every period to land on plant steps and host polls."""
+    """Refuse, before any process starts, a schedule that cannot run: every period must
+    land on plant steps and host polls, each processor must finish its work inside its
+    period, and the boards must hold what one servo tick moves."""
     h = to_ns(cfg["plant"]["integration"]["step_s"])
     T = to_ns(cfg["servo"]["period_s"])
     dt = to_ns(cfg["servo"]["compute_time_s"])
     poll = to_ns(cfg["host"]["poll_period_s"])
     if T % h or dt % h:
-        raise ConfigError("servo.period_s and servo.compute_time_s must be whole multiples "
-                          "of plant.integration.step_s")
+        raise ConfigError(f"servo.period_s ({T * 1e-9:g} s) and servo.compute_time_s "
+                          f"({dt * 1e-9:g} s) must be whole multiples of "
+                          f"plant.integration.step_s ({h * 1e-9:g} s)")
     if dt >= T:
-        raise ConfigError("servo.compute_time_s must be shorter than servo.period_s")
+        raise ConfigError(f"servo.compute_time_s ({dt * 1e-9:g} s) must be shorter than "
+                          f"servo.period_s ({T * 1e-9:g} s)")
     if T % poll:
-        raise ConfigError("servo.period_s must be a whole multiple of host.poll_period_s")
+        raise ConfigError(f"servo.period_s ({T * 1e-9:g} s) must be a whole multiple of "
+                          f"host.poll_period_s ({poll * 1e-9:g} s)")
+    _check_force_dsp(cfg)
+    _check_plugins(cfg)
+    clock = cfg["run"]["clock"]
+    slots = next(p.slots for p in layouts(1)["analog"] if p.name == "lines")
+    if clock == "virtual" and T // h + 1 > slots:
+        # the plant writes a whole tick of analog lines before the DSP reads any
+        raise ConfigError(f"plant.integration.step_s ({h * 1e-9:g} s): {T // h} plant steps "
+                          f"per servo period overflow the {slots}-row analog-line ring of the "
+                          f"virtual clock; use a step of at least "
+                          f"{math.ceil(T / (slots - 1)) * 1e-9:g} s or --clock inline")
+    chunk = to_ns(cfg["wall"]["plant_chunk_s"])
+    if clock == "wall" and chunk % h:
+        raise ConfigError(f"wall.plant_chunk_s ({chunk * 1e-9:g} s) must be a whole multiple "
+                          f"of plant.integration.step_s ({h * 1e-9:g} s)")
+
+
+def _check_plugins(cfg: dict) -> None:
+    """The control law and the force filters the config names import, implement their
+    interfaces and take its parameters (each processor loads its own again at start-up;
+    this says so before any starts)."""
+    law_class(cfg)
+    for where in (FORCE_DSP, HOST):
+        make_filter(cfg, where)
+
+
+def _check_force_dsp(cfg: dict) -> None:
+    """The force DSP is interrupt driven, once per sample: each sample's processing must
+    end before the next; and its bias (and first block) must be taken before the tip can
+    touch anything, or the servo has no force reading when it does."""
+    d = cfg["force_dsp"]
+    ts = cfg["servo"]["period_s"] if d["sync_with_servo"] else 1.0 / d["rate_hz"]
+    rate = ("servo.period_s, force_dsp.sync_with_servo" if d["sync_with_servo"]
+            else f"force_dsp.rate_hz = {d['rate_hz']:g}")
+    if d["compute_time_s"] >= ts:
+        raise ConfigError(f"force_dsp.compute_time_s ({d['compute_time_s']:g} s) must be "
+                          f"shorter than the force sampling period ({ts:g} s, {rate})")
+    task, surface = cfg["task"], cfg["plant"]["contact"]["surface"]
+    if task["kind"] not in ("wall", "cylinder") or surface == "none":
+        return
+    g = task["cylinder" if surface == "cylinder" else "wall"]
+    scale = 1.0 if task["speed"] == "low" else g["high_speed_time_scale"]
+    approach = g["segment_times_s"][0] * scale  # C -> D, then D -> A meets the surface
+    block = d["block_length"] if d["filter"] == "block" else 1
+    first = (d["bias_samples"] + block) * ts + d["phase_s"]
+    if first > approach:
+        raise ConfigError(
+            f"force_dsp: its first force record comes {first:g} s after the start "
+            f"(force_dsp.bias_samples {d['bias_samples']} + a block of {block}, every "
+            f"{ts:g} s), after the approach to the surface begins at {approach:g} s; "
+            "sample faster or take fewer bias samples")
 
 
 def run_ticks(cfg: dict, table_ticks: int) -> int:
@@ -110,8 +170,12 @@ class InlineRig:
         resolver, rows = self.plant.initial()
         self.dsp.receive(rows)
         field = None
+        core = self.servo.core
         for k in range(n_ticks):
             torque = self.servo.step(k, resolver, field)             # 1. servo, at t_k
+            if core.stopped(k):  # a safe stop has held zero torque long enough
+                n_ticks = k + 1
+                break
             resolver, rows = self.plant.step(k, torque["tau"][0])    # 2. plant to t_k+1
             self.dsp.receive(rows)
             records = self.dsp.step(k)                               # 3. force DSP
@@ -123,7 +187,8 @@ class InlineRig:
         T = self.cfg["servo"]["period_s"]
         p = self.plant.plant
         return {"loop_time_s": time.perf_counter() - wall0, "sim_time_s": n_ticks * T,
-                "saturated_steps": p.saturated_steps, "impacts": self.servo.core.impacts}
+                "saturated_steps": p.saturated_steps, "impacts": core.impacts,
+                "counters": self.servo.counters(), "fault": core.fault_detail or None}
 
 
 def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None
@@ -131,6 +196,9 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts)."""
     from shared.recorder import Recorder
 
+    if cfg["inject"]["events"]:
+        raise ConfigError("inject.events: fault injection needs the four processes; use "
+                          "--clock virtual or --clock wall")
     wall0 = time.perf_counter()
     messages: dict[str, list[tuple[int, dict]]] = {}
     rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
@@ -147,9 +215,15 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
         startup = time.perf_counter() - wall0
         facts = rig.run(progress)
         sink.flush()
+        if facts["fault"]:
+            t_ns = to_ns(facts["sim_time_s"])
+            emit(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": "servo_dsp",
+                                          "reason": f"safe stop: {facts['fault']}"})
     finally:
         if rec is not None:
             rec.close()
+    if facts["fault"]:
+        raise RigFaultError("servo_dsp", f"servo_dsp safe stop: {facts['fault']}")
     # start-up: planning, building the cores and loading their compiled kernels; wall
     # time: the run itself, from the first tick to the finished log
     facts["startup_s"] = startup

@@ -1,13 +1,15 @@
 """The servo DSP's program, once per tick T_s: read the force field and the resolvers at
 the start of the tick, run the control law (servo.law, a ServoLaw loaded by its import
-path; the thesis's complete-task controller by default), and emit the torque; it leaves
-dt later (the caller applies it). Safety: joint limit switches, the emergency stop,
-non-finite values and a control law that fails (raises, or returns a torque that is not
-a finite (2,) float64 array) trip a safe stop (zero torque from then on)."""
+path; the thesis's complete-task controller by default) and emit the torque; it leaves dt
+later (the caller applies it). Safety: joint limit switches, the emergency stop,
+non-finite values, a force over the sensor's safety limit, a sustained torque saturation
+and a control law that fails (raises, or returns a torque that is not a finite (2,)
+float64 array) trip a safe stop (zero torque from then on, the reason in fault_detail)."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,12 +17,13 @@ import numpy as np
 from servo_dsp.geometry import ServoSurface
 from servo_dsp.law_api import LAW_KINDS, TICK_COLUMNS, LawInput, LawOutput, LawSetup, ServoLaw
 from shared.plugins import PluginError, load_class, make_params
-from shared.records import STOPPED, TRANSITION, to_ns
+from shared.records import FLAG_OVER_LIMIT, STOPPED, TRANSITION, to_ns
 
 FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
-FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW = 4, 5, 6
+FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW, FAULT_SATURATION = 4, 5, 6, 7
 FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
-               "force over the sensor's safety limit", "rig fault", "control law error")
+               "force over the sensor's safety limit", "rig fault", "control law error",
+               "torque saturation")
 _ZERO2 = np.zeros(2)
 _F64 = np.dtype(np.float64)
 _ARRAY, _TWO, isfinite, fsum = np.ndarray, (2,), math.isfinite, math.fsum
@@ -39,6 +42,7 @@ class TickInput:
     force_sample_ns: int   # sample time of the newest sample behind the field (-1: none yet)
     force_window: int
     estop: bool = False
+    force_flags: int = 0   # the force DSP's flags behind the field (FLAG_OVER_LIMIT ...)
 
 
 class ServoCore:
@@ -57,8 +61,24 @@ class ServoCore:
         # per-row lookups as Python lists: indexing a numpy array per tick boxes a scalar
         self._phase, self._cycle = table["phase"].tolist(), table["cycle"].tolist()
         self._force = table["contact_force"].tolist()
+        # interlocks: the force DSP's safety limit (its flag, or the field's magnitude), the
+        # amplifiers' peak torque (the command is counted over it, and a run of it longer
+        # than saturation_trip_s trips), a field older than stale_field_s (counted)
+        self.force_limit = cfg["force_dsp"]["safety_limit_N"]
+        self.torque_limit = tuple(float(x) for x in cfg["plant"]["motor"]["torque_limit"])
+        self.saturation_trip_ticks = max(1, int(math.ceil(s["saturation_trip_s"] / self.period
+                                                          - 1e-9)))
+        self.hold_ticks = int(math.ceil(s["safe_stop_hold_s"] / self.period - 1e-9))
+        self.stale_ns = to_ns(s["stale_field_s"])
+        self.saturated_ticks = 0
+        self.stale_field_reads = 0
+        self._saturated_run = 0
         self.fault = FAULT_NONE
         self.fault_detail = ""  # what tripped the safe stop, in words, with the rig time
+        self.tripped_at: int | None = None  # the tick of the trip
+        # the fault-injection point (shared/inject.py): a corruption of the law's torque,
+        # as a fault in the DSP's arithmetic would be, seen by the output checks
+        self.tamper: Callable[[np.ndarray], np.ndarray] | None = None
         self.impacts = 0
         self.law_path = s["law"]
         self.law, plan = self._build_law(cfg, table)
@@ -81,14 +101,7 @@ class ServoCore:
         """Load servo.law in this process and build it (before time starts); with the
         read-only plan it was given."""
         s = cfg["servo"]
-        cls = load_class("servo.law", s["law"], ServoLaw)
-        names = cls.telemetry
-        if (not isinstance(names, tuple) or len(set(names)) != len(names)
-                or not all(isinstance(n, str) and n.isidentifier() and n not in ("k", "t_ns")
-                           for n in names)):
-            raise PluginError(f"servo.law = {s['law']!r}: {cls.__name__}.telemetry must be a "
-                              "tuple of distinct names (identifiers other than k, t_ns)")
-        params = make_params(cls, "servo.law_params", s["law_params"])
+        cls, params = law_class(cfg)
         plan = {}
         for key, v in table.items():  # the law reads the plan; it cannot write it
             if isinstance(v, np.ndarray):
@@ -116,6 +129,9 @@ class ServoCore:
         fx = c * inp.force[0] - s * inp.force[1]
         fy = s * inp.force[0] + c * inp.force[1]
         f_n, f_t = nx * fx + ny * fy, tx * fx + ty * fy
+        if inp.force_sample_ns >= 0 and inp.k * self.period_ns - inp.force_sample_ns > \
+                self.stale_ns:
+            self.stale_field_reads += 1
         self._check_safety(q, qd, inp)
         law = STOPPED
         tau = _ZERO2
@@ -130,7 +146,7 @@ class ServoCore:
                     k, k * self.period, q, qd, q_d, qd_d, qdd_d, phase, cycle, f_n, f_t,
                     self._force[k], (nx, ny), (tx, ty), inp.force, inp.force_sample_ns)))
             except Exception as e:  # noqa: BLE001 - a law's failure is a safe stop
-                self._law_fault(f"raised {type(e).__name__}: {_one_line(e)}", k)
+                self._law_fault(f"raised {type(e).__name__}: {_one_line(e)}", inp.k)
             else:
                 # the usual output, checked inline (a tick of Python is tens of
                 # microseconds); anything else takes the careful path
@@ -157,11 +173,29 @@ class ServoCore:
                     self._last_law = law
                 except _OutputError as r:
                     law, tau, ev = STOPPED, _ZERO2, _ZERO2
-                    self._law_fault(str(r), k)
+                    self._law_fault(str(r), inp.k)
                 except Exception as e:  # noqa: BLE001 - an output nothing can use
                     law, tau, ev = STOPPED, _ZERO2, _ZERO2
                     self._law_fault(f"returned an output the servo cannot use "
-                                    f"({type(e).__name__}: {_one_line(e)})", k)
+                                    f"({type(e).__name__}: {_one_line(e)})", inp.k)
+            if self.fault == FAULT_NONE:  # the law's torque through the output interlocks
+                if self.tamper is not None:
+                    tau = self.tamper(tau)
+                if not (isfinite(tau[0]) and isfinite(tau[1])):
+                    self.trip(FAULT_NONFINITE, inp.k,
+                              f"torque command ({tau[0]}, {tau[1]}) N m")
+                    law, tau = STOPPED, _ZERO2
+                elif abs(tau[0]) > self.torque_limit[0] or abs(tau[1]) > self.torque_limit[1]:
+                    self.saturated_ticks += 1
+                    self._saturated_run += 1
+                    if self._saturated_run >= self.saturation_trip_ticks:
+                        self.trip(FAULT_SATURATION, inp.k, f"torque command ({tau[0]:.1f}, "
+                                  f"{tau[1]:.1f}) N m over the amplifiers' peak "
+                                  f"({self.torque_limit[0]:g}, {self.torque_limit[1]:g}) "
+                                  f"for {self._saturated_run} ticks")
+                        law, tau = STOPPED, _ZERO2
+                else:
+                    self._saturated_run = 0
         est = self._est
         return tau, {
             "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
@@ -173,8 +207,7 @@ class ServoCore:
 
     def _law_fault(self, what: str, k: int) -> None:
         """The safe stop for a failed control law, its detail naming the law."""
-        self.fault = FAULT_LAW
-        self.fault_detail = f"{self.law_path} {what} at t={k * self.period:.3f} s"
+        self.trip(FAULT_LAW, k, f"{self.law_path} {what}")
 
     def _accept(self, out: object, q_d: np.ndarray, qd_d: np.ndarray) -> tuple:
         """(tau, law, the /servo/tick columns TICK_COLUMNS with the unreported ones filled
@@ -210,18 +243,54 @@ class ServoCore:
             raise PluginError(f"servo.law = {self.law_path!r}: prime() raised "
                               f"{type(e).__name__}: {_one_line(e)}") from None
 
+    def trip(self, fault: int, k: int, detail: str) -> None:
+        """The safe stop: zero torque from tick k on, and the reason in words."""
+        if self.fault != FAULT_NONE:
+            return
+        self.fault = fault
+        self.tripped_at = k
+        self.fault_detail = f"{FAULT_NAMES[fault]}: {detail} at t = {k * self.period:.3f} s"
+
+    def stopped(self, k: int) -> bool:
+        """True once the safe stop has held zero torque for safe_stop_hold_s after the
+        trip (the log shows the arm's response): the run ends there."""
+        return self.tripped_at is not None and k - self.tripped_at >= self.hold_ticks
+
     def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
         if self.fault != FAULT_NONE:
             return
         f = inp.force
         isfinite = math.isfinite
+        lim = self._lim
         if inp.estop:
-            self.fault = FAULT_ESTOP
-        elif not (isfinite(q[0]) and isfinite(q[1]) and isfinite(qd[0]) and isfinite(qd[1])
-                  and isfinite(f[0]) and isfinite(f[1]) and isfinite(f[2])):
-            self.fault = FAULT_NONFINITE
-        elif not (self._lim[0] <= q[0] <= self._lim[1] and self._lim[2] <= q[1] <= self._lim[3]):
-            self.fault = FAULT_JOINT_LIMIT
+            self.trip(FAULT_ESTOP, inp.k, "commanded by the host")
+        elif not (isfinite(q[0]) and isfinite(q[1]) and isfinite(qd[0]) and isfinite(qd[1])):
+            self.trip(FAULT_NONFINITE, inp.k, f"resolver reading q = ({q[0]}, {q[1]}), "
+                      f"qd = ({qd[0]}, {qd[1]})")
+        elif not (isfinite(f[0]) and isfinite(f[1]) and isfinite(f[2])):
+            self.trip(FAULT_NONFINITE, inp.k, f"force field ({f[0]}, {f[1]}, {f[2]}) N")
+        elif not (lim[0] <= q[0] <= lim[1] and lim[2] <= q[1] <= lim[3]):
+            j = 0 if not lim[0] <= q[0] <= lim[1] else 1
+            self.trip(FAULT_JOINT_LIMIT, inp.k, f"q{j + 1} = {q[j]:.3f} rad outside "
+                      f"[{lim[2 * j]:g}, {lim[2 * j + 1]:g}]")
+        elif inp.force_flags & FLAG_OVER_LIMIT or \
+                f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > self.force_limit * self.force_limit:
+            self.trip(FAULT_FORCE_LIMIT, inp.k, f"|F| = {math.hypot(f[0], f[1], f[2]):.1f} N "
+                      f"(limit {self.force_limit:g} N)")
+
+
+def law_class(cfg: dict) -> tuple[type[ServoLaw], object]:
+    """The class servo.law names, imported and checked, and its Params from
+    servo.law_params: a PluginError (one line) if either does not fit."""
+    s = cfg["servo"]
+    cls = load_class("servo.law", s["law"], ServoLaw)
+    names = cls.telemetry
+    if (not isinstance(names, tuple) or len(set(names)) != len(names)
+            or not all(isinstance(n, str) and n.isidentifier() and n not in ("k", "t_ns")
+                       for n in names)):
+        raise PluginError(f"servo.law = {s['law']!r}: {cls.__name__}.telemetry must be a "
+                          "tuple of distinct names (identifiers other than k, t_ns)")
+    return cls, make_params(cls, "servo.law_params", s["law_params"])
 
 
 class _OutputError(Exception):

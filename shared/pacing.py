@@ -17,8 +17,9 @@ import numpy as np
 # Sleep this close to a deadline, then spin: the kernel's wake-up after a sleep is tens
 # of microseconds late even with a tight timer slack, and a short spin costs little.
 SPIN_NS = 20_000
-# Longest single sleep, so an abort is seen promptly.
-_NAP_S = 0.01
+# Longest single sleep, so an abort is seen promptly: the servo, asleep between ticks,
+# must see the launcher's abort and send its zero torque within two periods of a fault.
+_NAP_S = 0.001
 _PR_SET_TIMERSLACK = 29
 
 
@@ -30,6 +31,14 @@ def tighten_timer_slack(ns: int = 1_000) -> bool:
         return libc.prctl(_PR_SET_TIMERSLACK, ctypes.c_ulong(ns), 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
+
+
+class Aborted(SystemExit):
+    """The launcher raised the abort flag (a peer died, hung or tripped a safe stop, or
+    the operator pressed Ctrl-C): stop now. Exit status 3, an orderly stop, not a fault."""
+
+    def __init__(self) -> None:
+        super().__init__(3)
 
 
 class Pacer:
@@ -53,15 +62,15 @@ class Pacer:
 
     def sleep_until(self, t_ns: int, record: bool = True) -> int:
         """Block until rig time t_ns; returns how late this wake-up was (ns, >= 0), and
-        counts it in the lateness figures if record. Raises SystemExit(3) if the
-        launcher aborts while waiting."""
+        counts it in the lateness figures if record. Raises Aborted if the launcher
+        aborts while waiting."""
         target = self.start_ns + t_ns
         while True:
             left = target - time.monotonic_ns()
             if left <= self.spin_ns:
                 break
             if self._aborted():
-                raise SystemExit(3)
+                raise Aborted
             time.sleep(min(_NAP_S, (left - self.spin_ns) * 1e-9))
         while time.monotonic_ns() < target:  # the last few microseconds
             pass

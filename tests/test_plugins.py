@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 
 import numpy as np
 import pytest
 
+from host.faults import RigFaultError
 from host.inline import InlineRig, run_inline
 from host.launcher import run_processes
 from scripts.check_determinism import channels_equal
@@ -17,6 +19,7 @@ from servo_dsp.core import FAULT_LAW, FAULT_NAMES
 from shared.config import CONFIG_DIR, ConfigError, load_config
 from shared.force_filter import make_filter
 from shared.plugins import PluginError
+from shared.recorder import read_channels
 from shared.records import STOPPED
 from tests.conftest import run_rig
 
@@ -88,7 +91,7 @@ def test_the_cli_says_a_bad_law_in_one_line_and_exits_2(tmp_path):
                 'servo.law="nosuch.pkg:Law"', timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [
-        "error: servo.law = 'nosuch.pkg:Law': no module named 'nosuch' on this machine's "
+        "error: rig run: servo.law = 'nosuch.pkg:Law': no module named 'nosuch' on this machine's "
         "Python path"]
 
 
@@ -181,20 +184,30 @@ def test_a_law_that_raises_or_returns_the_wrong_shape_trips_the_safe_stop(name, 
     rig, messages = _run_failing(name)
     core = rig.servo.core
     assert core.fault == FAULT_LAW
-    assert core.fault_detail == f"tests.sample_plugins:{name} {what} at t=1.000 s"
+    assert core.fault_detail == (f"control law error: tests.sample_plugins:{name} {what} "
+                                 "at t = 1.000 s")
     tick = np.concatenate([m for _, m in messages["/servo/tick"]])
     _assert_safe_stop(tick, [m for _, m in messages["/servo/events"]])
 
 
-def test_a_non_finite_torque_trips_the_safe_stop_in_the_virtual_rig():
+def test_a_non_finite_torque_trips_the_safe_stop_in_the_virtual_rig(tmp_path):
     before = _rig_segments()
-    cfg = load_config(overrides=[_law("NonFiniteLaw"), "run.duration_s=1.2"])
-    messages, _ = run_processes(cfg, None)
+    for name in ("virtual", "inline"):
+        (tmp_path / name).mkdir()
+    cfg = load_config(overrides=[_law("NonFiniteLaw"), "run.duration_s=1.5"])
+    detail = ("control law error: tests.sample_plugins:NonFiniteLaw returned a non-finite "
+              "torque (nan, 1.0) at t = 1.000 s")
+    with pytest.raises(RigFaultError, match=f"servo_dsp safe stop: {re.escape(detail)}"):
+        run_processes(cfg, tmp_path / "virtual")
     assert _rig_segments() == before
-    _assert_safe_stop(_joined(messages, "/servo/tick"),
-                      [m for _, m in messages["/servo/events"]])
-    # the same log as inline, where the core says which law and what it did
-    assert channels_equal(messages, run_inline(cfg, None)[0]) == []
-    rig, _ = _run_failing("NonFiniteLaw")
-    assert rig.servo.core.fault_detail == ("tests.sample_plugins:NonFiniteLaw returned a "
-                                           "non-finite torque (nan, 1.0) at t=1.000 s")
+    virtual = read_channels(tmp_path / "virtual" / "run.mcap")
+    events = [m for _, m in virtual["/servo/events"]]
+    _assert_safe_stop(_joined(virtual, "/servo/tick"), events)
+    # the fault event says which law and what it did, and the log is the inline one
+    assert [e["detail"] for e in events if e["kind"] == "fault"] == [
+        f"safe stop, zero torque: {detail}"]
+    with pytest.raises(RigFaultError, match=re.escape(detail)):
+        run_inline(cfg, tmp_path / "inline")
+    inline = read_channels(tmp_path / "inline" / "run.mcap")
+    for topic in ("/servo/tick", "/servo/events", "/plant/truth"):
+        assert virtual[topic] == inline[topic]
