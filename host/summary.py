@@ -22,7 +22,7 @@ import numpy as np
 from shared.arm import forward_kinematics
 from shared.force_filter import FORCE_DSP, HOST, make_filter
 from shared.plugins import PluginError, load_class
-from shared.records import CONSTRAINED, CONTACT, LEAVE, TRANSITION
+from shared.records import CONSTRAINED, CONTACT, FAULT_NAMES, LEAVE, TRANSITION
 from shared.surface import SurfaceCoords
 
 
@@ -232,7 +232,7 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "stale_reads": {"force_field": (facts.get("counters") or {}).get("stale_field_reads", 0),
                         "resolver": facts.get("stale_resolver_reads", 0)},
         "saturated_ticks": (facts.get("counters") or {}).get("saturated_ticks", 0),
-        "faults": [{"code": f} for f in faults],
+        "faults": [{"code": f, "name": FAULT_NAMES[f]} for f in faults],
         "impacts_detected": sum(1 for _, e in messages.get("/servo/events", [])
                                 if e["kind"] == "law" and e["detail"] == "transition"),
         "torque_saturated_steps": facts.get("saturated_steps"),

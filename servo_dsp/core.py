@@ -17,13 +17,22 @@ import numpy as np
 from servo_dsp.geometry import ServoSurface
 from servo_dsp.law_api import LAW_KINDS, TICK_COLUMNS, LawInput, LawOutput, LawSetup, ServoLaw
 from shared.plugins import PluginError, load_class, make_params
-from shared.records import FLAG_OVER_LIMIT, STOPPED, TRANSITION, to_ns
+from shared.records import (  # noqa: F401 - FAULT_* re-exported: the servo's codes
+    FAULT_ESTOP,
+    FAULT_FORCE_LIMIT,
+    FAULT_JOINT_LIMIT,
+    FAULT_LAW,
+    FAULT_NAMES,
+    FAULT_NONE,
+    FAULT_NONFINITE,
+    FAULT_RIG,
+    FAULT_SATURATION,
+    FLAG_OVER_LIMIT,
+    STOPPED,
+    TRANSITION,
+    to_ns,
+)
 
-FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
-FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW, FAULT_SATURATION = 4, 5, 6, 7
-FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
-               "force over the sensor's safety limit", "rig fault", "control law error",
-               "torque saturation")
 _ZERO2 = np.zeros(2)
 _F64 = np.dtype(np.float64)
 _ARRAY, _TWO, isfinite, fsum = np.ndarray, (2,), math.isfinite, math.fsum

@@ -16,6 +16,14 @@ PHASE_NAMES = ("free", "approach", "contact", "leave", "return")
 MOTION, TRANSITION, CONSTRAINED, STOPPED = 0, 1, 2, 3
 LAW_NAMES = ("motion", "transition", "constrained", "stopped")
 
+# Servo -> recorder (the tick telemetry's fault field): what tripped the safe stop
+# (docs/faults.md).
+FAULT_NONE, FAULT_JOINT_LIMIT, FAULT_ESTOP, FAULT_NONFINITE = 0, 1, 2, 3
+FAULT_FORCE_LIMIT, FAULT_RIG, FAULT_LAW, FAULT_SATURATION = 4, 5, 6, 7
+FAULT_NAMES = ("none", "joint limit", "emergency stop", "non-finite value",
+               "force over the sensor's safety limit", "rig fault", "control law error",
+               "torque saturation")
+
 # Force DSP -> host (the force DPRAM ring): one processed sample, or one block average.
 FORCE_RECORD = np.dtype([
     ("sample_ns", np.int64),   # the newest sample the record contains
