@@ -403,7 +403,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
         return 0
     d = summary["sample_delay_s"]
-    print(f"{summary['experiment']}: mode {summary['mode']}, {summary['control']} control, "
+    # the thesis's controller says which control it runs; a plug-in law is named
+    law = summary.get("law") or ""
+    control = (f"{summary['control']} control" if law.startswith("servo_dsp.")
+               else f"law {law}")
+    print(f"{summary['experiment']}: mode {summary['mode']}, {control}, "
           f"zeta {summary['zeta_m'] * 1e3:.1f} mm, {summary['clock']} clock, "
           f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.2f} s "
           f"(after {summary['startup_s']:.2f} s of start-up)")
