@@ -308,7 +308,8 @@ def generate(cfg: dict) -> Trajectory:
 
 
 def check(cfg: dict, traj: Trajectory) -> None:
-    """Refuse a table the arm cannot follow: singular, too fast or torque-infeasible."""
+    """Refuse a table the arm cannot follow: not finite, past the joint limit switches,
+    singular, too fast or torque-infeasible."""
     a, m = cfg["plant"]["arm"], cfg["plant"]["motor"]
     p1, p2, p3 = a["p1"], a["p2"], a["p3"]
     limit = np.array(m["torque_limit"]) * cfg["task"]["torque_margin"]
@@ -316,6 +317,20 @@ def check(cfg: dict, traj: Trajectory) -> None:
     min_sin = cfg["task"]["min_sin_q2"]
     q, qd, qdd = traj.q, traj.qd, traj.qdd
     times = np.arange(len(traj)) * traj.period
+    bad = np.flatnonzero(~(np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(qd), axis=1)
+                           & np.all(np.isfinite(qdd), axis=1)))
+    if bad.size:  # NaN fails every comparison below: it must be caught first
+        raise TrajectoryError(f"trajectory is not finite at t = {times[bad[0]]:.3f} s "
+                              "(the plan's keys give it no solution there)")
+    switches = np.array(cfg["servo"]["joint_limits_rad"])
+    past = np.flatnonzero(np.any((q < switches[:, 0]) | (q > switches[:, 1]), axis=1))
+    if past.size:  # the servo's limit switches would stop the arm on its own plan
+        k = past[0]
+        j = int(np.argmax((q[k] < switches[:, 0]) | (q[k] > switches[:, 1])))
+        raise TrajectoryError(
+            f"trajectory passes joint {j + 1}'s limit switch: q{j + 1} = {q[k, j]:.4f} rad at "
+            f"t = {times[k]:.3f} s, outside servo.joint_limits_rad[{j}] = "
+            f"[{switches[j, 0]:g}, {switches[j, 1]:g}]")
     cart = (traj.phase != FREE) | (cfg["task"]["kind"] == "free-motion-2")
     near = np.flatnonzero(cart & (np.abs(np.sin(q[:, 1])) < min_sin))
     if near.size:
