@@ -19,6 +19,7 @@ from force_dsp.stage import ForceDspStage
 from shared.commands import apply_force_dsp_setup
 from shared.dpram import RingReader, wait_until
 from shared.inject import Injector, flood, spoil
+from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import FLAG_OVER_LIMIT
 
@@ -114,6 +115,9 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: _Records, st
         while not stage.covers(t_s):
             if time.monotonic() > give_up:
                 raise TimeoutError(f"force_dsp: the analog lines never reached {t_s} ns")
+            if peer.aborted():
+                raise Aborted
+            peer.beat()  # alive, waiting for a late plant: the plant is the one to name
             time.sleep(_PLANT_POLL_S)
             stage.receive(lines.read())
         recs = stage.sample(np.array([t_s], np.int64), clock=pacer.now)

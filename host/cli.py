@@ -376,6 +376,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
             source = "--inject" if text in args.inject else "inject.events:"
             raise UsageError(f"rig run: {source} {text!r}: T = {inj.at_s:g} s is after the "
                              f"run ends ({end_s:g} s simulated), so it would never happen")
+        why = inj.refused_under(cfg["run"]["clock"])
+        if why:
+            source = "--inject" if text in args.inject else "inject.events:"
+            raise UsageError(f"rig run: {source} {text!r}: {why}")
     clock = cfg["run"]["clock"]
     runner = run_inline if clock == "inline" else run_processes
     out = Path(args.out)

@@ -22,8 +22,9 @@ WATCHED = ("force_dsp", "servo_dsp")
 
 
 class Executive:
-    def __init__(self, peer: Peer) -> None:
+    def __init__(self, peer: Peer, start_ns: int) -> None:
         self.clock = peer.clock
+        self.start_ns = start_ns  # the DSPs sleep until then (wall.start_delay_s)
         self.estop_line = peer.boards["servo"].estop
         self.limit_s = peer.spec.cfg["run"]["dsp_watchdog_s"]
         self._hb = {p: getattr(self.clock, f"hb_{p}") for p in WATCHED}
@@ -46,9 +47,9 @@ class Executive:
         if self.silent is not None:
             return
         now = time.monotonic()
-        if now - self._looked > self.limit_s / 2:
-            # the host itself was away (descheduled, or an injected delay): what it did not
-            # watch it cannot call silent; start the count again from now
+        if now - self._looked > self.limit_s / 2 or time.monotonic_ns() < self.start_ns:
+            # the host itself was away (descheduled, or an injected delay), or time has not
+            # started: what it did not watch it cannot call silent; count again from now
             self._seen = {p: (int(self._hb[p].read()[0]), now) for p in WATCHED}
         self._looked = now
         for p in WATCHED:

@@ -216,7 +216,8 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
         facts = rig.run(progress)
         sink.flush()
         if facts["fault"]:
-            t_ns = to_ns(facts["sim_time_s"])
+            # the last tick's time, as the processes' servo watermark gives it
+            t_ns = to_ns(facts["sim_time_s"]) - to_ns(cfg["servo"]["period_s"])
             emit(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": "servo_dsp",
                                           "reason": f"safe stop: {facts['fault']}"})
     finally:

@@ -13,6 +13,8 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import secrets
+import signal
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -48,12 +50,14 @@ def run_processes(cfg: dict, out_dir: Path | None,
     """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
     facts) like host.inline.run_inline.
 
-    Supervision, and its bounds: a processor that dies is noticed within the recorder's
-    poll (a few ms); one that hangs, when its heartbeat has stood still for run.watchdog_s
-    (or run.dsp_watchdog_s for a DSP, through the host's executive); a safe stop, when
-    the servo says so. Then the abort flag goes up, the servo (if alive) sends zero torque
-    within a servo period, the rest stop within STOP_S (or are killed), the log is
-    finished with a /rig/faults event naming the processor, and every board is unlinked."""
+    Supervision, and its bounds (docs/faults.md): a processor that dies is noticed by the
+    death watch as soon as the kernel has torn it down (a few ms); one that hangs, when its
+    heartbeat has stood still for run.watchdog_s (or run.dsp_watchdog_s for a DSP, through
+    the host's executive); a safe stop, when the servo says so. Then the abort flag goes
+    up, the servo (if alive) sends zero torque at once, the rest stop within STOP_S (or are
+    killed), the log is finished with a /rig/faults event naming the processor, and every
+    board is unlinked. Ctrl-C (SIGINT) only raises a flag that the recording loop acts on
+    (the operator's e-stop, then the stop), so it never cuts a message or the log short."""
     from shared.recorder import Recorder
 
     wall0 = time.perf_counter()
@@ -69,6 +73,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     log = _Log(rec)
     bells: dict[str, Doorbell] = {}
     deaths: _DeathWatch | None = None
+    sigint = _Sigint()
     try:
         for name, parts in lay.items():
             boards[name] = Board.create(f"{token}_{name}", parts)
@@ -85,21 +90,24 @@ def run_processes(cfg: dict, out_dir: Path | None,
         for name, (fn, args) in targets.items():
             procs[name] = _CTX.Process(target=fn, args=args, name=name, daemon=True)
             procs[name].start()
+        sigint.install()
         tel = boards["telemetry"]
         clock = boards["clock"]
         log.boxes = [(p, getattr(tel, p)) for p in PROCESSORS]
         dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"], cfg["run"]["dsp_watchdog_s"],
                         log)
-        deaths = _DeathWatch(procs, clock, bells)
+        deaths = _DeathWatch(procs, clock, bells, _ABORT_LOCK)
         # The handshake: every processor attached, built and ready before time starts.
         while not all(int(getattr(clock, f"hb_{p}").read()[0]) > 0 for p in PROCESSORS):
             log.pump()
             dog.check()
+            sigint.check()
             wait_until(lambda: False, 0.005, bell=bells["recorder"])
         startup = time.perf_counter() - wall0
         t_run = time.perf_counter()
         delay = cfg["wall"]["start_delay_s"] if cfg["run"]["clock"] == "wall" else 0.0
         clock.start_ns.write(np.int64(time.monotonic_ns() + int(delay * 1e9)))
+        dog.restart(time.monotonic() + delay)  # they sleep until the start instant
         for p in PROCESSORS:
             bells[p].ring()
         memory = _MemorySampler(procs)
@@ -107,6 +115,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
             while len(log.done) < len(PROCESSORS):
                 got_any = log.pump()
                 dog.check()
+                sigint.check()
                 if not log.done:
                     memory.sample(int(clock.wm_servo_dsp.read()[0]) / max(1, n_ticks))
                 if progress is not None:
@@ -135,9 +144,11 @@ def run_processes(cfg: dict, out_dir: Path | None,
     except BaseException as e:
         if "clock" in boards:
             clock = boards["clock"]
-            if isinstance(e, RigFaultError) and e.process in PROCESSORS:
-                clock.faulted.write(np.int64(PROCESSORS.index(e.process) + 1))
-            clock.abort.write(np.int64(1))  # sync: every processor stops on it
+            with _ABORT_LOCK:  # the death watch may be writing these registers too
+                if int(clock.abort.read()[0]) == 0:
+                    if isinstance(e, RigFaultError) and e.process in PROCESSORS:
+                        clock.faulted.write(np.int64(PROCESSORS.index(e.process) + 1))
+                    clock.abort.write(np.int64(1))  # sync: every processor stops on it
             for bell in bells.values():
                 bell.ring()
             _stop(procs, log)
@@ -152,13 +163,14 @@ def run_processes(cfg: dict, out_dir: Path | None,
             _stop(procs, log)
         raise
     finally:
+        sigint.restore()
         if deaths is not None:
             deaths.close()
-        if rec is not None:
-            rec.close()
-        for b in boards.values():
+        for b in boards.values():  # first: nothing below may leave a segment behind
             b.close()
             b.unlink()
+        if rec is not None:
+            rec.close()
     wall = time.perf_counter() - wall0 - startup
     last = log.done
     timing = {p: m["timing"] for p, m in last.items() if m.get("timing")}
@@ -180,6 +192,36 @@ def run_processes(cfg: dict, out_dir: Path | None,
         facts["stale_resolver_reads"] = sum(t.get("stale_resolver_reads", 0)
                                             for t in timing.values())
     return log.messages, facts
+
+
+_ABORT_LOCK = threading.Lock()
+
+
+class _Sigint:
+    """Ctrl-C as a flag: the handler only notes it, and the recording loop raises
+    KeyboardInterrupt where it is safe (between messages), so a message, the MCAP or the
+    stop itself is never cut in half; a second Ctrl-C while stopping changes nothing."""
+
+    def __init__(self) -> None:
+        self.hit = False
+        self._old = None
+
+    def install(self) -> None:
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._note)
+
+    def _note(self, signum: int, frame: object) -> None:
+        self.hit = True
+
+    def check(self) -> None:
+        if self.hit:
+            self.hit = False
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
 
 
 class _Log:
@@ -220,13 +262,15 @@ def _stop(procs: dict[str, mp.Process], log: _Log) -> None:
     """After the abort: keep recording while the processors hand over and exit, for at
     most STOP_S; then kill whatever is left (a stopped process, too)."""
     give_up = time.monotonic() + STOP_S
+    pumping = True
     while any(p.exitcode is None for p in procs.values()) and time.monotonic() < give_up:
         try:
-            got = log.pump()
+            got = log.pump() if pumping else False
         except RigFaultError:  # a safe stop's "done" while stopping: already stopping
             got = True
-        except Exception:  # noqa: BLE001 - the boards may be half made; stop regardless
-            break
+        except Exception:  # noqa: BLE001 - the recorder failed: let them exit unrecorded
+            pumping = False
+            got = False
         if not got:
             time.sleep(0.002)
     for proc in procs.values():
@@ -274,15 +318,15 @@ class _DeathWatch:
     """A thread that blocks on the processors' exit sentinels and raises the abort flag
     the moment one dies, so the servo's zero torque does not wait for the recording loop
     (which may be busy compressing a chunk). The main loop then names the dead one.
-    It writes the same registers the main thread writes on a fault (faulted, abort):
-    both write the same values, and the abort flag only ever goes from 0 to 1."""
+    It writes the registers the main thread writes on a fault (faulted, abort); a seqlock
+    register takes one writer at a time, so both write under _ABORT_LOCK, and only the
+    first to find the abort flag down writes them."""
 
     def __init__(self, procs: dict[str, mp.Process], clock: Board,
-                 bells: dict[str, Doorbell]) -> None:
+                 bells: dict[str, Doorbell], lock: threading.Lock) -> None:
         import sys
-        import threading
 
-        self.procs, self.clock, self.bells = procs, clock, bells
+        self.procs, self.clock, self.bells, self.lock = procs, clock, bells, lock
         self._stop_r, self._stop_w = os.pipe()
         # the main thread must hand over the GIL promptly when a death wakes this one
         self._interval = sys.getswitchinterval()
@@ -300,10 +344,13 @@ class _DeathWatch:
                 return
             for sentinel in ready:
                 name = alive.pop(sentinel)
-                if not self._failed(self.procs[name].pid) or int(self.clock.abort.read()[0]):
+                if not self._failed(self.procs[name].pid):
                     continue
-                self.clock.faulted.write(np.int64(PROCESSORS.index(name) + 1))
-                self.clock.abort.write(np.int64(1))  # sync: every processor stops on it
+                with self.lock:  # a seqlock register takes one writer at a time
+                    if int(self.clock.abort.read()[0]):
+                        return  # the main thread is stopping the rig already
+                    self.clock.faulted.write(np.int64(PROCESSORS.index(name) + 1))
+                    self.clock.abort.write(np.int64(1))  # sync: every processor stops on it
                 for bell in self.bells.values():
                     bell.ring()
                 return
@@ -347,6 +394,10 @@ class _Watchdog:
         now = time.monotonic()
         self.seen = {p: (-1, now) for p in procs}
 
+    def restart(self, at: float) -> None:
+        """Count every processor's silence from `at` (time.monotonic), the start instant."""
+        self.seen = {p: (beat, at) for p, (beat, _) in self.seen.items()}
+
     def check(self) -> None:
         done = self.log.done
         faulted = int(self.clock.faulted.read()[0])  # the death watch saw one die first
@@ -356,7 +407,8 @@ class _Watchdog:
             raise RigFaultError(p, f"{p} exited with status {self.procs[p].exitcode} during "
                                 "the run" + (f": {why}" if why else ""))
         for p, proc in self.procs.items():
-            if p not in done and proc.exitcode not in (None, 0):
+            # exit 3 is an orderly stop on the abort: a consequence, never the cause
+            if p not in done and proc.exitcode not in (None, 0, 3):
                 why = self.log.errors.get(p)
                 raise RigFaultError(p, f"{p} exited with status {proc.exitcode} during the run"
                                     + (f": {why}" if why else ""))

@@ -15,6 +15,8 @@ the field ring; host:estop commands the servo's emergency stop."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from host.executive import Executive
@@ -23,7 +25,8 @@ from shared.boards import table_to_rows
 from shared.commands import force_dsp_setup
 from shared.dpram import RingReader
 from shared.inject import Injector, flood, spoil
-from shared.process import Peer, RunSpec
+from shared.pacing import Aborted
+from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import FLAG_OVER_LIMIT, FORCE_FIELD, to_ns
 
 _NO_WRITES = np.zeros(0, FORCE_FIELD)
@@ -39,7 +42,7 @@ def main(spec: RunSpec, table: dict) -> None:
     stage = HostStage(spec.cfg, peer.sink)
     with peer.supervised():
         start = peer.ready()
-        executive = Executive(peer)
+        executive = Executive(peer, start)
         peer.on_wait = executive.check
         out = _Field(peer, Injector(spec.cfg, "host", peer.sink), executive,
                      2.0 * spec.cfg["force_dsp"]["safety_limit_N"])
@@ -103,6 +106,7 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field, start: i
     forward = stage.core.forward_ns
     T = to_ns(spec.cfg["servo"]["period_s"])
     end = spec.n_ticks * T
+    heard = time.monotonic()  # when a record last came (nothing may wait unbounded)
     while True:
         now = pacer.now()
         recs = records.read()  # a lost record here is counted, not fatal: real time
@@ -112,9 +116,14 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field, start: i
             writes = stage.forward(recs, clock=lambda t=t_poll: pacer.due(t + forward))
             out.write(t_poll, writes)
             pacer.finished(t_poll + poll)
+            heard = time.monotonic()
         elif now >= end and peer.watermark("force_dsp") >= spec.n_ticks:
             break  # the DSP's last record is out and read
         else:
+            if peer.aborted():
+                raise Aborted
+            if time.monotonic() - heard > WAIT_S:
+                raise TimeoutError(f"host: no force record for {WAIT_S:g} s")
             peer.bell.wait(min(0.002, max(1e-4, (end - now) * 1e-9)))
             out.write(now, _NO_WRITES)  # injections and the executive, between records
         peer.keep_alive(now)

@@ -26,7 +26,7 @@ from shared.records import to_ns
 
 # Under the wall clock a plant that falls behind real time hands the servo stale joints,
 # and the loop can run away; a safe stop then says so in these words.
-OVERLOADED = "the plant fell behind real time; this machine is overloaded"
+OVERLOADED = "the plant fell behind real time: it stopped, or this machine is overloaded"
 
 
 def main(spec: RunSpec) -> None:
@@ -48,9 +48,11 @@ def main(spec: RunSpec) -> None:
 
 
 def _stop_under_abort(peer: Peer, stage: ServoStage, t_ns: int) -> None:
+    # the zero torque first: logging it may wait for the recorder
+    peer.boards["motor"].torque.write(stage.zero_torque(t_ns))
     by = int(peer.clock.faulted.read()[0])
     why = f"the rig stopped ({PROCESSORS[by - 1]} faulted)" if by else "the rig stopped"
-    peer.boards["motor"].torque.write(stage.safe_stop(t_ns, why))
+    stage.safe_stop(t_ns, why)
 
 
 def _tamper(stage: ServoStage, action: str) -> None:

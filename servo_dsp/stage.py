@@ -95,19 +95,24 @@ class ServoStage:
         _torque(k, tel["out_ns"], tau, row)
         return row
 
-    def safe_stop(self, t_ns: int, why: str) -> np.ndarray:
-        """The rig is stopping under the servo (a peer died or hung, or the operator's
-        Ctrl-C): trip, log it, and return the zero-torque command to send at once."""
+    def zero_torque(self, t_ns: int) -> np.ndarray:
+        """The zero-torque command of the tick at rig time t_ns, leaving at t_ns."""
+        row = np.zeros(1, TORQUE)
+        row["k"], row["out_ns"] = t_ns // self.period_ns, t_ns
+        return row
+
+    def safe_stop(self, t_ns: int, why: str) -> None:
+        """The rig is stopping under the servo (a peer died or hung): trip and log it (the
+        caller has sent the zero torque). Already stopped by an interlock: that trip and
+        its event stand."""
         core = self.core
-        k = t_ns // self.period_ns
-        core.trip(FAULT_RIG, k, why)
+        if core.tripped_at is not None:
+            return
+        core.trip(FAULT_RIG, t_ns // self.period_ns, why)
         self.flush()
         self.sink(SERVO_EVENTS.topic, t_ns, {"t_ns": t_ns, "kind": "fault",
                                              "detail": f"safe stop, zero torque: "
                                              f"{core.fault_detail}"})
-        row = np.zeros(1, TORQUE)
-        row["k"], row["out_ns"] = k, t_ns
-        return row
 
     def counters(self) -> dict:
         """The servo's data-integrity and interlock counts, for summary.json."""

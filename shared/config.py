@@ -126,8 +126,10 @@ _RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "impact.speeds_mps": (0.0, 2.0, False),
     "impact.angles_deg": (0.0, 90.0, False),
     "run.seed": (0, 2**63 - 1, True),
-    "run.watchdog_s": (0.0, 3600.0, False),
-    "run.dsp_watchdog_s": (0.0, 3600.0, False),
+    # below the 60 s a processor waits for a peer (shared.process.WAIT_S), which would
+    # otherwise give up first and be blamed for the hang
+    "run.watchdog_s": (0.0, 50.0, False),
+    "run.dsp_watchdog_s": (0.0, 50.0, False),
     "run.duration_s": (0.0, None, True),
     "wall.plant_chunk_s": (1e-6, 0.1, True),
     "wall.spin_s": (0.0, 0.01, True),

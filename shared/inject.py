@@ -57,6 +57,20 @@ class Injection:
     def __str__(self) -> str:
         return f"{self.process}:{self.what}@{self.at_s:g}"
 
+    def refused_under(self, clock: str) -> str | None:
+        """Why this injection makes no sense under clock, or None. Under the wall clock
+        the servo and the plant read the field and torque rings latest-only (registers),
+        so a flood there changes nothing, and a flood of the analog lines would rewind
+        the force DSP's time base (its rows must come in step order); the force ring is
+        read record by record, so force_dsp:flood is a real overrun there."""
+        if clock != "wall" or self.action != "flood" or self.process == "force_dsp":
+            return None
+        if self.process == "plant":
+            return ("a flood of the analog lines needs the virtual clock: under the wall "
+                    "clock the force DSP's rows must come in step order")
+        return ("a flood does nothing under the wall clock: this ring's reader keeps only "
+                "the newest record (use force_dsp:flood, or the virtual clock)")
+
 
 def parse_injection(text: str, source: str = "--inject") -> Injection:
     """PROCESS:ACTION@T, e.g. force_dsp:kill@4.1 or host:delay=0.5@2. source names where

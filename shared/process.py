@@ -104,8 +104,10 @@ class Peer:
         box = getattr(self.boards["telemetry"], me)
 
         def emit(topic: str, t_ns: int, msg: dict) -> None:
-            if not box.send([topic, int(t_ns), msg], wait_s=WAIT_S):
+            if not box.send([topic, int(t_ns), msg], wait_s=self._send_wait_s):
                 raise TimeoutError(f"{me}: the recorder stopped reading telemetry")
+
+        self._send_wait_s = WAIT_S  # FLUSH_S once the rig is stopping
 
         self.sink = Batcher(emit, int(0.1e9))
         self._box = box
@@ -240,6 +242,7 @@ class Peer:
         try:
             yield
         except Aborted:
+            self._send_wait_s = FLUSH_S  # the launcher drains for STOP_S, then kills
             try:
                 if on_abort is not None:
                     on_abort()
@@ -249,6 +252,7 @@ class Peer:
             self._hand_over(["aborted", 0, {}])
             raise
         except Exception as e:
+            self._send_wait_s = FLUSH_S
             with contextlib.suppress(Exception):
                 self.sink.flush()
             self._hand_over(["error", 0, {"reason": _one_line(e)}])

@@ -220,6 +220,8 @@ CASES = [
          needles=("delay needs SECONDS",)),
     case("inject-value-on-kill", "run", "--inject", "plant:kill=3@1",
          needles=("kill takes no value",)),
+    case("inject-flood-under-the-wall-clock", "run", "--clock", "wall", "--inject",
+         "plant:flood@1", needles=("'plant:flood@1'", "needs the virtual clock")),
     case("inject-after-the-end", "run", "--inject", "plant:kill@1e9",
          needles=("--inject 'plant:kill@1e9'", "after the run ends")),
     case("run-out-under-a-file", "run", "--out", "{file_parent}/out",

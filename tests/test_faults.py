@@ -100,6 +100,22 @@ def test_a_stopped_processor_is_detected_and_handled_like_a_dead_one(process, tm
                    if m["kind"] == "fault")
 
 
+def test_under_the_wall_clock_a_stopped_plant_is_named_not_the_dsp_waiting_for_it(tmp_path):
+    # the force DSP waits for the plant's lines, beating: the host's executive must not
+    # call it silent, and the launcher's watchdog names the plant. (On the frozen joints
+    # the servo's loop runs away and its saturation interlock would stop the run first,
+    # 0.5 s on: doing its job, but not what this test watches, so it is given 5 s.)
+    cfg = _cfg("run.clock=wall", "run.duration_s=4.0", _inject("plant:stop@1.0"),
+               "run.watchdog_s=1.0", "run.dsp_watchdog_s=0.6", "servo.saturation_trip_s=5.0")
+    before = _segments()
+    with pytest.raises(RigFaultError) as e:
+        run_wall(cfg, tmp_path)
+    assert e.value.process == "plant" and "stopped answering" in str(e.value)
+    assert _segments() == before
+    (fault,) = [m for _, m in read_channels(tmp_path / "run.mcap")["/rig/faults"]]
+    assert fault["process"] == "plant"
+
+
 def _safe_stop(msgs: dict, code: int, words: str, hold_ticks: int = 25) -> int:
     """The tick of the trip, after checking the stop: one fault event that says what and
     when, zero torque and the stopped law from the trip on, the run ended after the hold."""
