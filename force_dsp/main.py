@@ -32,16 +32,16 @@ _WALL_HISTORY_S = 0.2
 
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "force_dsp")
-    cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer))
-    stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
-                          history_s=_WALL_HISTORY_S if peer.wall else 0.0)
-    out = _Records(peer, Injector(cfg, "force_dsp", peer.sink),
-                   2.0 * cfg["force_dsp"]["safety_limit_N"])
     with peer.supervised():
+        cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer))
+        stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
+                              history_s=_WALL_HISTORY_S if peer.wall else 0.0)
+        out = _Records(peer, Injector(cfg, "force_dsp", peer.sink),
+                       2.0 * cfg["force_dsp"]["safety_limit_N"])
         start = peer.ready()
         timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
             _run_virtual(spec, peer, stage, out)
-    peer.finish(timing)
+        peer.finish(timing)
 
 
 class _Records:
@@ -72,8 +72,11 @@ def _setup_command(peer: Peer) -> dict:
     """The host's set-up command: rate, filter and bias come from the executive."""
     box = peer.boards["command"].force_dsp
     got: list = []
-    if not wait_until(lambda: bool(got.extend(box.receive()) or got), WAIT_S, bell=peer.bell):
+    if not wait_until(lambda: bool(got.extend(box.receive()) or got) or peer.aborted(),
+                      WAIT_S, bell=peer.bell):
         raise TimeoutError("force_dsp: the host sent no set-up command")
+    if not got:
+        raise Aborted
     return got[0]
 
 

@@ -48,7 +48,7 @@ def main(spec: RunSpec, table: dict) -> None:
                      2.0 * spec.cfg["force_dsp"]["safety_limit_N"])
         timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
             _run_virtual(spec, peer, stage, out)
-    peer.finish(timing)
+        peer.finish(timing)
 
 
 class _Field:

@@ -30,7 +30,7 @@ def main(spec: RunSpec) -> None:
         start = peer.ready()
         timing = _run_wall(spec, peer, stage, lines, start) if peer.wall else \
             _run_virtual(spec, peer, stage, lines)
-    peer.finish(timing)
+        peer.finish(timing)
 
 
 class _Lines:

@@ -21,6 +21,7 @@ from servo_dsp.stage import ServoStage
 from shared.boards import PROCESSORS, rows_to_table
 from shared.dpram import RingReader, wait_until
 from shared.inject import Injector, flood
+from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import to_ns
 
@@ -32,19 +33,24 @@ OVERLOADED = "the plant fell behind real time: it stopped, or this machine is ov
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "servo_dsp")
     servo = peer.boards["servo"]
-    if not wait_until(lambda: int(peer.clock.table_rows.read()[0]) > 0, WAIT_S, bell=peer.bell):
-        raise TimeoutError("servo_dsp: no trajectory table was downloaded")
-    table = rows_to_table(RingReader(servo.table).read(), spec.cfg["servo"]["period_s"])
-    stage = ServoStage(spec.cfg, table, peer.sink)
-    injector = Injector(spec.cfg, "servo_dsp", peer.sink)
+    built: list[ServoStage] = []  # the stage, once there is one to stop
     now = [lambda: 0]  # rig time now, for a safe stop under an abort
-    with peer.supervised(on_abort=lambda: _stop_under_abort(peer, stage, now[0]())):
+    with peer.supervised(on_abort=lambda: built and _stop_under_abort(peer, built[0],
+                                                                      now[0]())):
+        if not wait_until(lambda: peer.aborted() or int(peer.clock.table_rows.read()[0]) > 0,
+                          WAIT_S, bell=peer.bell):
+            raise TimeoutError("servo_dsp: no trajectory table was downloaded")
+        if peer.aborted():
+            raise Aborted
+        table = rows_to_table(RingReader(servo.table).read(), spec.cfg["servo"]["period_s"])
+        stage = ServoStage(spec.cfg, table, peer.sink)
+        built.append(stage)
+        injector = Injector(spec.cfg, "servo_dsp", peer.sink)
         start = peer.ready()
         run = _run_wall if peer.wall else _run_virtual
         timing = run(spec, peer, stage, injector, now, start)
         stage.flush()
-    fault = stage.core.fault_detail or None
-    peer.finish(timing, stage.counters(), fault)
+        peer.finish(timing, stage.counters(), stage.core.fault_detail or None)
 
 
 def _stop_under_abort(peer: Peer, stage: ServoStage, t_ns: int) -> None:

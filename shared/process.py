@@ -274,9 +274,10 @@ class Peer:
         integrity counters, a safe stop's reason if I tripped one and, under the wall
         clock, my deadline figures (Pacer.report)."""
         self.sink.flush()
-        self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib(), "timing": timing,
-                                    "counters": counters or {}, "fault": fault}],
-                       wait_s=WAIT_S)
+        if not self._box.send(["done", 0, {"peak_rss_mb": peak_rss_mib(), "timing": timing,
+                                           "counters": counters or {}, "fault": fault}],
+                              wait_s=WAIT_S):
+            raise TimeoutError(f"{self.me}: the recorder stopped reading telemetry")
         self.spec.bells["recorder"].ring()
         for b in self.boards.values():
             b.close()
