@@ -20,7 +20,13 @@ from numba import njit
 
 from force_dsp.adc import Adc, _quantise
 from shared.analog import AnalogLines, _interpolate
-from shared.force_filter import FORCE_DSP, ForceSamples, check_output, make_filter
+from shared.force_filter import (
+    FORCE_DSP,
+    ForceSamples,
+    check_output,
+    index_increases,
+    make_filter,
+)
 from shared.records import (
     FLAG_OVER_LIMIT,
     FLAG_SATURATED,
@@ -77,11 +83,8 @@ def _emit_filtered(index: np.ndarray, value: np.ndarray, window: np.ndarray,
     batches). st = (next seq, unused, flags pending). Returns how many records, -1 if the
     index does not increase within the batch (nothing published)."""
     m = index.shape[0]
-    prev = -1
-    for j in range(m):
-        if index[j] <= prev or index[j] >= times.shape[0]:
-            return -1
-        prev = index[j]
+    if not index_increases(index, times.shape[0]):
+        return -1
     j = 0
     for i in range(times.shape[0]):
         st[2] |= flags[i]

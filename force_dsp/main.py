@@ -18,10 +18,9 @@ import numpy as np
 from force_dsp.stage import ForceDspStage
 from shared.commands import apply_force_dsp_setup
 from shared.dpram import RingReader, wait_until
-from shared.inject import Injector, flood, spoil
+from shared.inject import InjectedOutput, Injector
 from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
-from shared.records import FLAG_OVER_LIMIT
 
 # The wall clock's DSP waits this long between looks when the plant has not yet
 # integrated up to a sample instant (the plant is late: counted in its own misses).
@@ -36,36 +35,13 @@ def main(spec: RunSpec) -> None:
         cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer))
         stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
                               history_s=_WALL_HISTORY_S if peer.wall else 0.0)
-        out = _Records(peer, Injector(cfg, "force_dsp", peer.sink),
-                       2.0 * cfg["force_dsp"]["safety_limit_N"])
+        out = InjectedOutput(peer.boards["force"].records,
+                             Injector(cfg, "force_dsp", peer.sink), "wrench",
+                             2.0 * cfg["force_dsp"]["safety_limit_N"])
         start = peer.ready()
         timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
             _run_virtual(spec, peer, stage, out)
         peer.finish(timing)
-
-
-class _Records:
-    """The force ring as the DSP writes it, where injected faults corrupt records."""
-
-    def __init__(self, peer: Peer, injector: Injector, overrange_n: float) -> None:
-        self.ring = peer.boards["force"].records
-        self.injector = injector
-        self.overrange_n = overrange_n
-        self.pending: tuple[str, ...] = ()
-
-    def write(self, t_ns: int, records: np.ndarray) -> None:
-        self.pending += self.injector.fire(t_ns)
-        if not records.size:
-            return
-        for a in self.pending:
-            if a in ("nan", "overrange"):
-                records = spoil(records, "wrench", a, self.overrange_n)
-                if a == "overrange":
-                    records["flags"] |= FLAG_OVER_LIMIT
-        self.ring.write(records)
-        if "flood" in self.pending:
-            flood(self.ring, records)
-        self.pending = ()
 
 
 def _setup_command(peer: Peer) -> dict:
@@ -80,7 +56,7 @@ def _setup_command(peer: Peer) -> dict:
     return got[0]
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: _Records) -> None:
+def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput) -> None:
     analog = peer.boards["analog"]
     lines = RingReader(analog.lines)
     for k in range(spec.n_ticks):
@@ -96,7 +72,7 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: _Records)
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: _Records, start: int
+def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput, start: int
               ) -> dict:
     analog = peer.boards["analog"]
     lines = RingReader(analog.lines)

@@ -12,7 +12,7 @@ import copy
 import numpy as np
 from numba import njit
 
-from shared.force_filter import HOST, ForceSamples, check_output, make_filter
+from shared.force_filter import HOST, ForceSamples, check_output, index_increases, make_filter
 from shared.records import FORCE_FIELD, FORCE_RECORD, to_ns
 
 _samples = ForceSamples._make  # ForceSamples(...), a little faster per poll
@@ -97,11 +97,8 @@ def _writes(records: np.ndarray, index: np.ndarray, value: np.ndarray, window: n
     poll at or after the publication of the record the output follows, records[index[j]]).
     -1 if the index does not increase within the records."""
     n = index.shape[0]
-    prev = -1
-    for j in range(n):
-        if index[j] <= prev or index[j] >= records.shape[0]:
-            return -1
-        prev = index[j]
+    if not index_increases(index, records.shape[0]):
+        return -1
     m = 0
     i = 0  # records whose flags are taken
     flags = np.uint32(pend[0])

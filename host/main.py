@@ -24,10 +24,10 @@ from host.stage import HostStage
 from shared.boards import table_to_rows
 from shared.commands import force_dsp_setup
 from shared.dpram import RingReader
-from shared.inject import Injector, flood, spoil
+from shared.inject import InjectedOutput, Injector
 from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
-from shared.records import FLAG_OVER_LIMIT, FORCE_FIELD, to_ns
+from shared.records import FORCE_FIELD, to_ns
 
 _NO_WRITES = np.zeros(0, FORCE_FIELD)
 
@@ -52,34 +52,19 @@ def main(spec: RunSpec, table: dict) -> None:
 
 
 class _Field:
-    """The servo DPRAM's force field as the host writes it, where injected faults
-    corrupt writes."""
+    """The servo DPRAM's force field as the host writes it: injected faults corrupt
+    writes, and the executive looks round at every write."""
 
     def __init__(self, peer: Peer, injector: Injector, executive: Executive,
                  overrange_n: float) -> None:
-        self.ring = peer.boards["servo"].field
-        self.injector = injector
+        self.out = InjectedOutput(peer.boards["servo"].field, injector, "force",
+                                  overrange_n)
         self.executive = executive
-        self.overrange_n = overrange_n
-        self.pending: tuple[str, ...] = ()
 
     def write(self, t_ns: int, writes: np.ndarray) -> None:
         self.executive.check()
-        self.pending += self.injector.fire(t_ns)
-        if "estop" in self.pending:
+        if "estop" in self.out.write(t_ns, writes):
             self.executive.estop()
-            self.pending = tuple(a for a in self.pending if a != "estop")
-        if not writes.size:
-            return
-        for a in self.pending:
-            if a in ("nan", "overrange"):
-                writes = spoil(writes, "force", a, self.overrange_n)
-                if a == "overrange":
-                    writes["flags"] |= FLAG_OVER_LIMIT
-        self.ring.write(writes)  # sync: the ring's head moves after the slots are whole
-        if "flood" in self.pending:
-            flood(self.ring, writes)
-        self.pending = ()
 
 
 def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field) -> None:

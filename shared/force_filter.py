@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
+from numba import njit
 
 from shared.plugins import PluginError, filter_path, load_class, make_params
 
@@ -146,6 +147,18 @@ def check_output(f: ForceFilter, n: int, out: object
         return _check_slowly(f, n, index, wrench, window)
     raise RuntimeError(f"{f.setup.where}.filter {f.setup.path} returned "
                        f"{type(out).__name__}, not a FilteredForce")
+
+
+@njit(cache=True)
+def index_increases(index: np.ndarray, n: int) -> bool:
+    """Whether a filter output's index increases strictly within 0..n-1: the last check of
+    check_output, made inside the compiled kernels that use the index."""
+    prev = -1
+    for j in range(index.shape[0]):
+        if index[j] <= prev or index[j] >= n:
+            return False
+        prev = index[j]
+    return True
 
 
 def _check_slowly(f: ForceFilter, n: int, index: Any, wrench: Any, window: Any

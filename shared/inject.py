@@ -30,6 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.records import FLAG_OVER_LIMIT
+
 PROCESSES = ("plant", "force_dsp", "host", "servo_dsp")
 ACTIONS = ("kill", "stop", "delay", "nan", "overrange", "flood", "estop")
 
@@ -162,3 +164,37 @@ def flood(ring, rows: np.ndarray) -> int:  # noqa: ANN001 - a shared.dpram.Ring
     n = ring.slots + 1
     ring.write(np.repeat(rows[-1:], n))
     return n
+
+
+class InjectedOutput:
+    """A processor's output ring where injected faults corrupt what it writes: the data
+    actions due by each write's rig time (nan, overrange: the field's values, overrange
+    also raising the over-limit flag the force DSP's check would; flood) are applied to
+    that write. Other actions due (estop) are handed back to the caller."""
+
+    def __init__(self, ring, injector: Injector, field: str,  # noqa: ANN001 - a Ring
+                 overrange: float) -> None:
+        self.ring = ring
+        self.injector = injector
+        self.field = field
+        self.overrange = overrange
+        self.pending: tuple[str, ...] = ()
+
+    def write(self, t_ns: int, rows: np.ndarray) -> tuple[str, ...]:
+        """Write rows (none: only fire what is due); returns the actions not applied
+        here."""
+        due = self.injector.fire(t_ns)
+        other = tuple(a for a in due if a not in ("nan", "overrange", "flood"))
+        self.pending += tuple(a for a in due if a not in other)
+        if not rows.size:
+            return other
+        for a in self.pending:
+            if a in ("nan", "overrange"):
+                rows = spoil(rows, self.field, a, self.overrange)
+                if a == "overrange":
+                    rows["flags"] |= FLAG_OVER_LIMIT
+        self.ring.write(rows)  # sync: the ring's head moves after the slots are whole
+        if "flood" in self.pending:
+            flood(self.ring, rows)
+        self.pending = ()
+        return other
