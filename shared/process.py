@@ -111,7 +111,6 @@ class Peer:
 
         self.sink = Batcher(emit, int(0.1e9))
         self._box = box
-        self._emit = emit
         # called while this process waits for a peer (the host's executive watches the
         # DSPs' heartbeats from there)
         self.on_wait: Callable[[], None] | None = None
