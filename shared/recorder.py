@@ -26,6 +26,11 @@ from shared.telemetry import CHANNELS
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
 CONFIG_METADATA = "rig.config"
 
+# Messages go to the writer thread in bundles of about one chunk (the writer's chunk size):
+# waking it for every message cost the inline run some 80 ms in 0.65 s (416 wake-ups, each
+# a GIL hand-over to a thread on a halted virtual CPU), a bundle costs one.
+CHUNK_BYTES = 1024 * 1024
+
 
 def _default(obj: object) -> object:
     """Strided numpy views (record fields) are copied to contiguous arrays."""
@@ -58,15 +63,18 @@ class Recorder:
     """Open with a path (and the run's config, stored as metadata), write(topic, time_ns,
     message), close() (also on error).
 
-    Messages are serialised in the caller's thread and handed to a writer thread, which
-    owns the MCAP writer: chunk compression (zstd releases the GIL) overlaps the rig's
-    work on the second core. close() drains the queue and finishes the file."""
+    Messages are serialised in the caller's thread and handed, a chunk's worth at a time,
+    to a writer thread, which owns the MCAP writer: chunk compression (zstd releases the
+    GIL) overlaps the rig's work on the second core. close() hands over the rest, drains
+    the queue and finishes the file."""
 
     def __init__(self, path: str | Path, config: dict | None = None) -> None:
         self.path = Path(path)
         self._f = self.path.open("wb")
-        self._w = Writer(self._f, compression=CompressionType.ZSTD)
-        self._q: queue.Queue = queue.Queue(maxsize=256)
+        self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._q: queue.Queue = queue.Queue(maxsize=16)
+        self._bundle: list[dict] = []  # messages not yet handed to the writer thread
+        self._bundle_bytes = 0
         self._error: BaseException | None = None
         self._w.start(profile="", library="dpram-rig")
         if config is not None:
@@ -96,28 +104,39 @@ class Recorder:
 
     def _drain(self) -> None:
         while True:
-            item = self._q.get()
-            if item is None:
+            bundle = self._q.get()
+            if bundle is None:
                 return
             if self._error is None:
                 try:
-                    self._w.add_message(**item)
+                    for item in bundle:
+                        self._w.add_message(**item)
                 except BaseException as e:  # noqa: BLE001 - reported by close()
                     self._error = e
+
+    def _hand_over(self) -> None:
+        if self._bundle:
+            self._q.put(self._bundle)
+            self._bundle, self._bundle_bytes = [], 0
 
     def write(self, topic: str, time_ns: int, message: dict) -> None:
         if self._error is not None:
             raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
         data = encode(topic, message)
-        self._q.put({"channel_id": self._ids[topic], "log_time": int(time_ns),
-                     "publish_time": int(time_ns), "sequence": self._seq[topic], "data": data})
+        self._bundle.append({"channel_id": self._ids[topic], "log_time": int(time_ns),
+                             "publish_time": int(time_ns), "sequence": self._seq[topic],
+                             "data": data})
         self._seq[topic] += 1
+        self._bundle_bytes += len(data)
+        if self._bundle_bytes >= CHUNK_BYTES:
+            self._hand_over()
 
     def close(self) -> None:
         """Drain the queue, finish the file (summary, CRCs) and close it; idempotent."""
         if self.closed:
             return
         self.closed = True
+        self._hand_over()
         self._q.put(None)
         self._thread.join()
         try:
