@@ -60,13 +60,17 @@ def contact_params(cfg: dict, tangential: float | None = None) -> ContactParams:
 def contact_force(
     x: float, y: float, vx: float, vy: float, t: float,
     surf: Surface, cp: ContactParams,
-    burr_pos: np.ndarray, burr_h: np.ndarray, burr_w: float,
+    burr_pos: np.ndarray, burr_h: np.ndarray, burr_w: float, reach: float = math.inf,
 ) -> tuple:
     """(fx, fy, f_n, f_t, penetration): the reaction on the tool at tip state (x, y, v).
 
     Penetration includes the burrs under the tip and the bearing's runout, which is how
-    both reach the true force and, through it, the sensor."""
+    both reach the true force and, through it, the sensor. reach, if given, bounds what
+    burrs and runout can add: a tip further than that from the surface is clear, its
+    force zero without them, and its penetration given as that bound (below zero)."""
     phi, nx, ny, tx, ty, arc = surface_frame(x, y, surf)
+    if phi + reach < 0.0:
+        return 0.0, 0.0, 0.0, 0.0, phi + reach
     wobble = cp.runout * math.sin(cp.runout_omega * t)
     pen = phi + burr_offset(arc, burr_pos, burr_h, burr_w) + wobble
     if pen <= 0.0:

@@ -32,15 +32,16 @@ assert PLANT_STEP.names == ("t", "q1", "q2", "qd1", "qd2", "fx", "fy", "f_n", "f
 @njit(cache=True, inline="always")
 def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
            arm: ArmParams, cp: ContactParams, surf: Surface,
-           bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+           bpos: np.ndarray, bh: np.ndarray, bw: float, reach: float = math.inf) -> tuple:
     """Everything at one state: (qdd1, qdd2, fx, fy, f_n, f_t, pen, J11, J12, J21, J22, x,
     y, cos q2). The end of one step is the start of the next: one evaluation gives the
-    step's record, the next step's first RK4 stage and its substep count."""
+    step's record, the next step's first RK4 stage and its substep count. reach: as in
+    contact_force (the RK4 stages need the force, not the exact penetration)."""
     # The arm's terms written out with shared trigonometry (this is the inner loop);
     # shared.arm holds the same formulas term by term and the tests compare them.
     s1, c1 = math.sin(q1), math.cos(q1)
     s2, c2 = math.sin(q2), math.cos(q2)
-    s12, c12 = math.sin(q1 + q2), math.cos(q1 + q2)
+    s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2  # sin, cos (q1 + q2): two fewer calls
     m11 = arm.p1 + 2.0 * arm.p3 * c2
     m12 = arm.p2 + arm.p3 * c2
     m22 = arm.p2
@@ -49,7 +50,7 @@ def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: floa
     j21, j22 = arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12
     x, y = arm.l1 * c1 + arm.l2 * c12, arm.l1 * s1 + arm.l2 * s12
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
-    fx, fy, fn, ft, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw)
+    fx, fy, fn, ft, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw, reach)
     f1, f2 = friction_terms(qd1, qd2, arm)
     # M qdd = tau + friction + J^T F - C qd, with C = [[-qd2 h, -(qd1+qd2) h], [qd1 h, 0]]
     r1 = tau1 + f1 + j11 * fx + j21 * fy + hs * (qd2 * qd1 + (qd1 + qd2) * qd2)
@@ -62,25 +63,25 @@ def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: floa
 @njit(cache=True, inline="always")
 def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
          arm: ArmParams, cp: ContactParams, surf: Surface,
-         bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
-    p = _point(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw)
+         bpos: np.ndarray, bh: np.ndarray, bw: float, reach: float) -> tuple:
+    p = _point(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw, reach)
     return qd1, qd2, p[0], p[1]
 
 
 @njit(cache=True, inline="always")
 def _rk4(q1: float, q2: float, qd1: float, qd2: float, a3: float, a4: float, tau1: float,
          tau2: float, t: float, h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
-         bpos: np.ndarray, bh: np.ndarray, bw: float) -> tuple:
+         bpos: np.ndarray, bh: np.ndarray, bw: float, reach: float) -> tuple:
     """One RK4 step from (q, qd) at t, given the accelerations (a3, a4) there."""
     a1, a2 = qd1, qd2
     b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
                           qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
-                          arm, cp, surf, bpos, bh, bw)
+                          arm, cp, surf, bpos, bh, bw, reach)
     c1, c2, c3, c4 = _rhs(q1 + 0.5 * h * b1, q2 + 0.5 * h * b2, qd1 + 0.5 * h * b3,
                           qd2 + 0.5 * h * b4, tau1, tau2, t + 0.5 * h,
-                          arm, cp, surf, bpos, bh, bw)
+                          arm, cp, surf, bpos, bh, bw, reach)
     d1, d2, d3, d4 = _rhs(q1 + h * c1, q2 + h * c2, qd1 + h * c3, qd2 + h * c4,
-                          tau1, tau2, t + h, arm, cp, surf, bpos, bh, bw)
+                          tau1, tau2, t + h, arm, cp, surf, bpos, bh, bw, reach)
     return (q1 + h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
             q2 + h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
             qd1 + h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
@@ -135,6 +136,11 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
     per step, taken at the step's end. Times are whole steps, so they never drift."""
     q1, q2, qd1, qd2 = state[0], state[1], state[2], state[3]
     tau1, tau2 = (tau_a[0], tau_a[1]) if n_a > 0 else (tau_b[0], tau_b[1])
+    # the most burrs (even overlapping) and runout add to the penetration: the RK4 stages
+    # of a tip further out skip them, with the same (zero) force
+    reach = abs(cp.runout)
+    for i in range(bh.shape[0]):
+        reach += abs(bh[i])
     p = _point(q1, q2, qd1, qd2, tau1, tau2, step0 * h, arm, cp, surf, bpos, bh, bw)
     for k in range(out.shape[0]):
         t = (step0 + k) * h
@@ -151,9 +157,9 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
                 a3, a4 = p[0], p[1]  # the step's start, evaluated at the last one's end
             else:
                 _, _, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, ts, arm, cp, surf,
-                                    bpos, bh, bw)
+                                    bpos, bh, bw, reach)
             q1, q2, qd1, qd2 = _rk4(q1, q2, qd1, qd2, a3, a4, tau1, tau2, ts, hs, arm, cp,
-                                    surf, bpos, bh, bw)
+                                    surf, bpos, bh, bw, reach)
         # the next step's torque: its start is evaluated now, with this step's record
         if k + 1 < n_a:
             tau1, tau2 = tau_a[0], tau_a[1]

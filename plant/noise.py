@@ -36,3 +36,16 @@ def gaussian(seed: int, step: int, channel: int) -> float:
     u1 = (float(a >> _S11) + 1.0) * _TWO53  # (0, 1]
     u2 = float(b >> _S11) * _TWO53
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+@njit(cache=True, inline="always")
+def gaussian_pair(seed: int, step: int, pair: int) -> tuple:
+    """Two independent standard normal deviates, fixed by (seed, step, pair): both halves
+    of one Box-Muller transform (the sensor's six bridges take three pairs a step, half
+    the hashing and logarithms of one deviate each)."""
+    key = _mix(np.uint64(seed)) ^ _mix(np.uint64(step) * np.uint64(16) + np.uint64(pair))
+    a = _mix(key)
+    b = _mix(a)
+    r = math.sqrt(-2.0 * math.log((float(a >> _S11) + 1.0) * _TWO53))
+    phase = 2.0 * math.pi * float(b >> _S11) * _TWO53
+    return r * math.cos(phase), r * math.sin(phase)

@@ -20,11 +20,13 @@ import numpy as np
 from numba import njit
 
 from plant.dynamics import FX, FY, Q1, Q2, T
-from plant.noise import gaussian
+from plant.noise import gaussian_pair
 from shared.analog import AnalogLines, append_rows
 from shared.records import ANALOG
 
 N_GAUGES = 6
+# The phase of the unbalance's 2x line against its 1x line.
+_COS_2X, _SIN_2X = math.cos(0.7), math.sin(0.7)
 
 
 class SensorParams(NamedTuple):
@@ -84,8 +86,10 @@ def sensor_wrench(t: float, theta: float, fx: float, fy: float, sp: SensorParams
     fxs = c * fx + s * fy
     fys = -s * fx + c * fy
     w = sp.tool_omega * t
-    vx = sp.unbalance1 * math.cos(w) + sp.unbalance2 * math.cos(2.0 * w + 0.7)
-    vy = sp.unbalance1 * math.sin(w) + sp.unbalance2 * math.sin(2.0 * w + 0.7)
+    cw, sw = math.cos(w), math.sin(w)
+    c2w, s2w = cw * cw - sw * sw, 2.0 * sw * cw  # the 2x line, phase 0.7 rad behind
+    vx = sp.unbalance1 * cw + sp.unbalance2 * (c2w * _COS_2X - s2w * _SIN_2X)
+    vy = sp.unbalance1 * sw + sp.unbalance2 * (s2w * _COS_2X + c2w * _SIN_2X)
     out[0] = fxs + vx
     out[1] = fys + vy
     out[2] = -sp.tool_weight
@@ -98,20 +102,26 @@ def sensor_wrench(t: float, theta: float, fx: float, fy: float, sp: SensorParams
 def analog_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.ndarray,
                  bias: np.ndarray, drift: np.ndarray, lp: np.ndarray, lp_state: np.ndarray,
                  primed: bool, out: np.ndarray) -> None:
-    """Bridge voltages after the anti-alias filter, one row per plant record."""
+    """Bridge voltages after the anti-alias filter and the temperature channel, one row
+    (N_GAUGES + 1 columns) per plant record."""
     w = np.empty(N_GAUGES)
     raw = np.empty(N_GAUGES)
+    noise = np.empty(N_GAUGES)
     b0, b1, b2, a1, a2 = lp[0], lp[1], lp[2], lp[3], lp[4]
     for k in range(records.shape[0]):
         t = records[k, T]
         sensor_wrench(t, records[k, Q1] + records[k, Q2], records[k, FX], records[k, FY], sp, w)
-        dtemp = temperature(t, sp) - sp.ambient
+        temp = temperature(t, sp)
+        out[k, N_GAUGES] = temp
+        dtemp = temp - sp.ambient
         step = int(round(t / sp.step))
+        for i in range(0, N_GAUGES, 2):
+            noise[i], noise[i + 1] = gaussian_pair(sp.seed, step, i // 2)
         for i in range(N_GAUGES):
             acc = 0.0
             for j in range(N_GAUGES):
                 acc += gauge_of_wrench[i, j] * w[j]
-            raw[i] = acc + bias[i] + drift[i] * dtemp + sp.noise_v * gaussian(sp.seed, step, i)
+            raw[i] = acc + bias[i] + drift[i] * dtemp + sp.noise_v * noise[i]
         if not primed and k == 0:
             for i in range(N_GAUGES):  # start the filter at rest on its first input
                 lp_state[i, 0] = (1.0 - b0) * raw[i]
@@ -132,11 +142,9 @@ def front_end_chunk(records: np.ndarray, sp: SensorParams, gauge_of_wrench: np.n
     """The analog lines of one chunk of plant records: v (n, 7), the six filtered bridges
     and the temperature channel, at plant steps `steps` (n,); also kept in the ring of the
     recent past. Returns the step of the first row."""
-    analog_chunk(records, sp, gauge_of_wrench, bias, drift, lp, lp_state, primed,
-                 v[:, :N_GAUGES])
+    analog_chunk(records, sp, gauge_of_wrench, bias, drift, lp, lp_state, primed, v)
     step0 = int(round(records[0, T] / sp.step))
     for k in range(records.shape[0]):
-        v[k, N_GAUGES] = temperature(records[k, T], sp)
         steps[k] = step0 + k
     append_rows(ring, ring_pos, step0, v)
     return step0

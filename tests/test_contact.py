@@ -88,3 +88,24 @@ def test_plant_pressed_into_wall_reaches_static_equilibrium(cfg):
     rec = plant.advance(tau, int(0.5 / plant.h))
     assert rec[-1, 7] == pytest.approx(40.0, rel=0.02)
     assert plant.monitor.rebounds == 0 and plant.monitor.in_contact
+
+
+def test_the_clear_tip_shortcut_gives_the_same_force_as_the_full_law():
+    """The RK4 stages skip burrs and runout for a tip further from the surface than both
+    can reach; the force must be the full law's wherever that holds."""
+    s = wall(0.0, 0.5)
+    pos = np.array([-0.002, 0.0, 0.0015])  # two burrs overlap at y = 0
+    h = np.array([2e-6, 3e-6, 1e-6])
+    cp = ContactParams(3e6, 1.0, 5.0, 1e-4, -0.2, 1e-6, 2 * math.pi * 100, float("inf"))
+    reach = float(np.abs(h).sum()) + cp.runout
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        x = 0.5 + rng.uniform(-3 * reach, reach)  # clear, within reach, or pressing
+        y, t = rng.uniform(-0.004, 0.004), rng.uniform(0.0, 0.05)
+        v = rng.uniform(-0.05, 0.05, 2)
+        full = contact_force(x, y, v[0], v[1], t, s, cp, pos, h, 1e-3)
+        short = contact_force(x, y, v[0], v[1], t, s, cp, pos, h, 1e-3, reach)
+        assert short[:4] == full[:4]
+        assert short[4] >= full[4]  # where it skipped, an upper bound of the penetration
+        if x - 0.5 + reach >= 0.0:
+            assert short[4] == full[4]

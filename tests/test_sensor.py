@@ -8,6 +8,7 @@ import pytest
 from force_dsp.adc import Adc
 from plant.core import Plant
 from plant.dynamics import RECORD_WIDTH
+from plant.noise import gaussian_pair
 from plant.sensor import AnalogFrontEnd, sensor_wrench, temperature
 
 
@@ -101,6 +102,19 @@ def test_noise_is_seeded_and_independent_of_chunking(cfg):
     np.testing.assert_array_equal(whole, parts)
     other = AnalogFrontEnd(cfg, 6).process(rec)
     assert not np.array_equal(whole, other)
+
+
+def test_both_halves_of_a_noise_pair_are_independent_standard_normals():
+    pairs = np.array([gaussian_pair(7, step, pair) for step in range(20_000)
+                      for pair in range(3)])
+    assert pairs.shape == (60_000, 2)
+    for half in pairs.T:
+        assert abs(half.mean()) < 0.02 and abs(half.std() - 1.0) < 0.02
+        assert abs(np.mean(half**4) - 3.0) < 0.15  # Gaussian tails, not a uniform's
+    assert abs(np.corrcoef(pairs.T)[0, 1]) < 0.02
+    by_pair = pairs.reshape(20_000, 3, 2)
+    assert abs(np.corrcoef(by_pair[:, 0, 0], by_pair[:, 1, 0])[0, 1]) < 0.03
+    assert gaussian_pair(7, 11, 2) == gaussian_pair(7, 11, 2) != gaussian_pair(8, 11, 2)
 
 
 def test_sampling_outside_the_integrated_span_is_refused(cfg):
