@@ -27,17 +27,6 @@ def _mix(z: np.uint64) -> np.uint64:
     return z ^ (z >> _S31)
 
 
-@njit(cache=True)
-def gaussian(seed: int, step: int, channel: int) -> float:
-    """A standard normal deviate, fixed by (seed, step, channel)."""
-    key = _mix(np.uint64(seed)) ^ _mix(np.uint64(step) * np.uint64(16) + np.uint64(channel))
-    a = _mix(key)
-    b = _mix(a)
-    u1 = (float(a >> _S11) + 1.0) * _TWO53  # (0, 1]
-    u2 = float(b >> _S11) * _TWO53
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
-
-
 @njit(cache=True, inline="always")
 def gaussian_pair(seed: int, step: int, pair: int) -> tuple:
     """Two independent standard normal deviates, fixed by (seed, step, pair): both halves
