@@ -43,7 +43,7 @@ class CompleteTask(ServoLaw):
         self.modifier = Modifier(table, self.surface, cfg["task"]["elbow"],
                                  s["transition_depth_m"])
         self.supervisor = Supervisor(cfg)
-        self.beta_hat = np.array(s["beta0"], dtype=float)
+        self.beta_hat = tuple(float(b) for b in s["beta0"])  # (p1, p2, p3)
         self.xi_hat = s["xi0"]
         self.e_vfn = 0.0
         self.sigma_mode = 1.0 if s["tangential_model"] == "along" else -1.0
@@ -65,48 +65,39 @@ class CompleteTask(ServoLaw):
         d = self.modifier.desired(k)
         g = self.gains
         if law == MOTION:
-            tau, ev, dbeta = motion_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
-                                        g.lam, g.adapt)
+            t1, t2, ev1, ev2, db1, db2, db3 = motion_law(q, qd, d, self.beta_hat, g.fv, g.lam,
+                                                         g.adapt)
             if self.adaptive:
-                self.beta_hat = self.beta_hat + self.period * dbeta
+                b1, b2, b3 = self.beta_hat
+                T = self.period
+                self.beta_hat = (b1 + T * db1, b2 + T * db2, b3 + T * db3)
             self.e_vfn = 0.0
         elif law == TRANSITION:
-            tau, ev = transition_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv, g.lam,
-                                     g.lambda_tn, g.sign_boundary, self.surface.geom,
-                                     self.l1, self.l2)
+            t1, t2, ev1, ev2 = transition_law(q, qd, d, self.beta_hat, g.fv, g.lam, g.lambda_tn,
+                                              g.sign_boundary, self.surface.geom, self.l1,
+                                              self.l2)
         else:
             sigma = self.sigma_mode * self._travel[k]
-            tau, ev, e_fn, dxi = hybrid_law(q, qd, d.q, d.qd, d.qdd, self.beta_hat, g.fv,
-                                            g.lam, g.beta_f, g.gamma_f, self.surface.geom,
-                                            self.l1, self.l2, inp.f_n, inp.f_nd, self.e_vfn,
-                                            self.xi_hat, sigma)
+            t1, t2, ev1, ev2, e_fn, dxi = hybrid_law(
+                q, qd, d, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f, self.surface.geom,
+                self.l1, self.l2, inp.f_n, inp.f_nd, self.e_vfn, self.xi_hat, sigma)
             self.e_vfn += self.period * e_fn
             if self.adapt_xi:
                 self.xi_hat += self.period * dxi
-        b, dq, dqd = self.beta_hat, d.q, d.qd
-        return _output((tau, law, (dq[0], dq[1], dqd[0], dqd[1], ev[0], ev[1], b[0], b[1],
-                                   b[2], self.xi_hat, self.e_vfn)))
+        b1, b2, b3 = self.beta_hat
+        return _output((np.array((t1, t2)), law, (d[0], d[1], d[2], d[3], ev1, ev2, b1, b2,
+                                                   b3, self.xi_hat, self.e_vfn)))
 
     def prime(self) -> None:
-        """Call every compiled kernel once on the first table row, with the desired rows
-        read-only (the plan's, as the servo passes them) and writable (the modified
-        trajectory's), so numba has loaded both before the run. No state changes."""
+        """Call every compiled kernel once on the first table row, so numba has loaded
+        them before the run. No state changes."""
         t, g = self.table, self.gains
         q, qd = t["q"][0].copy(), t["qd"][0].copy()  # the resolver reading is writable
-        for rows in ((_read_only(t["q"][0]), _read_only(t["qd"][0]), _read_only(t["qdd"][0])),
-                     (q, qd, t["qdd"][0].copy())):
-            motion_law(q, qd, *rows, self.beta_hat, g.fv, g.lam, g.adapt)
-            transition_law(q, qd, *rows, self.beta_hat, g.fv, g.lam, g.lambda_tn,
-                           g.sign_boundary, self.surface.geom, self.l1, self.l2)
-            hybrid_law(q, qd, *rows, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f,
-                       self.surface.geom, self.l1, self.l2, 0.0, 0.0, 0.0, self.xi_hat, -1.0)
+        d = (*t["q"][0].tolist(), *t["qd"][0].tolist(), *t["qdd"][0].tolist())
+        motion_law(q, qd, d, self.beta_hat, g.fv, g.lam, g.adapt)
+        transition_law(q, qd, d, self.beta_hat, g.fv, g.lam, g.lambda_tn, g.sign_boundary,
+                       self.surface.geom, self.l1, self.l2)
+        hybrid_law(q, qd, d, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f,
+                   self.surface.geom, self.l1, self.l2, 0.0, 0.0, 0.0, self.xi_hat, -1.0)
         self.modifier.prime()
         forward_kinematics(q, self.l1, self.l2)  # where the impact locates the surface
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    """A read-only view (the plan's rows are; a deep copy of the law, as a prime may run
-    on, would not be)."""
-    v = a.view()
-    v.flags.writeable = False
-    return v

@@ -18,8 +18,9 @@ from shared.surface import SurfaceCoords
 @njit(cache=True)
 def surface_to_joint(s: float, u: float, sd: float, ud: float, sdd: float, udd: float,
                      frame: np.ndarray, l1: float, l2: float, elbow_sign: float) -> tuple:
-    """(q, qd, qdd) of the tip at arc s and stand-off u (with their rates) on the surface
-    frame = (kind, p0x, p0y, nx, ny, tx, ty, cx, cy, R). elbow_sign -1: up (q2 < 0)."""
+    """(q1, q2, qd1, qd2, qdd1, qdd2) of the tip at arc s and stand-off u (with their
+    rates) on the surface frame = (kind, p0x, p0y, nx, ny, tx, ty, cx, cy, R). elbow_sign
+    -1: up (q2 < 0)."""
     if frame[0] < 0.5:
         nx, ny, tx, ty = frame[3], frame[4], frame[5], frame[6]
         x = frame[1] + s * tx + u * nx
@@ -50,7 +51,7 @@ def surface_to_joint(s: float, u: float, sd: float, ud: float, sdd: float, udd: 
     by = ay + l1 * math.sin(q1) * w1 + l2 * math.sin(q1 + q2) * w12
     qdd1 = (j22 * bx - j12 * by) / det
     qdd2 = (-j21 * bx + j11 * by) / det
-    return (np.array([q1, q2]), np.array([qd1, qd2]), np.array([qdd1, qdd2]))
+    return q1, q2, qd1, qd2, qdd1, qdd2
 
 
 class ServoSurface:

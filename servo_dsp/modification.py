@@ -18,20 +18,14 @@ delta the stand-off of the tip from the believed surface at the impact:
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 from servo_dsp.geometry import ServoSurface, smoothstep5, surface_to_joint
 from shared.records import APPROACH, CONTACT, LEAVE, RETURN
 
-
-class Desired(NamedTuple):
-    """One row of the (possibly modified) desired trajectory, joint space."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
+# One row of the (possibly modified) desired trajectory, joint space, as the laws take
+# it: (q1, q2, qd1, qd2, qdd1, qdd2), floats.
+Desired = tuple[float, float, float, float, float, float]
 
 
 class Modifier:
@@ -42,8 +36,8 @@ class Modifier:
         # per-row lookups as Python lists (same float64 values, no numpy scalar per tick)
         self._phase = table["phase"].tolist()
         self._surf = table["surf"].tolist()
-        self._plan = [Desired(*row) for row in zip(table["q"], table["qd"], table["qdd"],
-                                                    strict=True)]
+        self._plan = [tuple(row) for row in np.hstack((table["q"], table["qd"],
+                                                        table["qdd"])).tolist()]
         self.transition_depth = depth
         self.depth = depth
         self.surface = surface
@@ -66,7 +60,7 @@ class Modifier:
                 for i in range(k, j):
                     self._u_leave[i] = float(table["surf"][k, 3])
             k = j
-        self._dq: np.ndarray | None = None
+        self._dq: tuple[float, float] | None = None
 
     def activate(self, q: np.ndarray) -> None:
         """The first impact of this cycle, with the arm at q."""
@@ -104,13 +98,14 @@ class Modifier:
         if phase == RETURN:
             start, length = self._return_runs[k]
             if self._dq is None:
-                q_end_leave = self.desired_at_leave_end(start - 1)
-                self._dq = q_end_leave - t["q"][start]
+                q1, q2 = self.desired_at_leave_end(start - 1)
+                self._dq = (q1 - self._plan[start][0], q2 - self._plan[start][1])
             x, xd, xdd = smoothstep5((k - start) / length)
             T = length * t["period"]
             w, wd, wdd = 1.0 - x, -xd / T, -xdd / T**2
-            return Desired(plan.q + w * self._dq, plan.qd + wd * self._dq,
-                           plan.qdd + wdd * self._dq)
+            dq1, dq2 = self._dq
+            return (plan[0] + w * dq1, plan[1] + w * dq2, plan[2] + wd * dq1,
+                    plan[3] + wd * dq2, plan[4] + wdd * dq1, plan[5] + wdd * dq2)
         return plan
 
     def prime(self) -> None:
@@ -121,14 +116,13 @@ class Modifier:
             s, sd, sdd, u, ud, udd = self.table["surf"][rows[0]]
             self._cartesian(s, u, sd, ud, sdd, udd)
 
-    def desired_at_leave_end(self, k: int) -> np.ndarray:
-        t = self.table
-        s, sd, sdd, u, ud, udd = t["surf"][k]
+    def desired_at_leave_end(self, k: int) -> tuple[float, float]:
+        s, sd, sdd, u, ud, udd = self._surf[k]
         u_mod = self.surface.delta - self.depth + u - self._u_leave[k]
-        return self._cartesian(s, u_mod, sd, ud, sdd, udd).q
+        return self._cartesian(s, u_mod, sd, ud, sdd, udd)[:2]
 
     def _cartesian(self, s: float, u: float, sd: float, ud: float, sdd: float, udd: float
                    ) -> Desired:
         sf = self.surface
-        return Desired(*surface_to_joint(s, u, sd, ud, sdd, udd, sf.frame, sf.l1, sf.l2,
-                                         self.elbow_sign))
+        return surface_to_joint(s, u, sd, ud, sdd, udd, sf.frame, sf.l1, sf.l2,
+                                self.elbow_sign)
