@@ -126,26 +126,33 @@ class ServoCore:
             raise PluginError(f"servo.law = {s['law']!r}: building {cls.__name__} raised "
                               f"{type(e).__name__}: {_one_line(e)}") from None
 
-    def tick(self, inp: TickInput) -> tuple[np.ndarray, dict]:
-        """(torque, telemetry) for tick inp.k; the torque takes effect at t_k + dt."""
+    def tick(self, inp: TickInput) -> tuple[np.ndarray, tuple, list[float] | None]:
+        """(torque, the tick's /servo/tick row in SERVO_TICK order, the law's own telemetry
+        or None) for tick inp.k; the torque takes effect at t_k + dt. The arithmetic is on
+        Python floats (tolist): a numpy scalar costs several times as much per operation."""
         k = min(inp.k, self._rows - 1)
         phase = self._phase[k]
         cycle = self._cycle[k]
         q, qd = inp.q, inp.qd
+        q1, q2 = q.tolist()
+        qd1, qd2 = qd.tolist()
+        f1, f2, f3 = inp.force.tolist()
         nx, ny, tx, ty = self.surface.normal_tangent(q)
-        th = q[0] + q[1]
+        th = q1 + q2
         c, s = math.cos(th), math.sin(th)
-        fx = c * inp.force[0] - s * inp.force[1]
-        fy = s * inp.force[0] + c * inp.force[1]
+        fx = c * f1 - s * f2
+        fy = s * f1 + c * f2
         f_n, f_t = nx * fx + ny * fy, tx * fx + ty * fy
         if inp.force_sample_ns >= 0 and inp.k * self.period_ns - inp.force_sample_ns > \
                 self.stale_ns:
             self.stale_field_reads += 1
-        self._check_safety(q, qd, inp)
+        if self.fault == FAULT_NONE:
+            self._check_safety(q1, q2, qd1, qd2, f1, f2, f3, inp)
         law = STOPPED
         tau = _ZERO2
-        ev = _ZERO2
+        t1 = t2 = ev1 = ev2 = 0.0
         q_d, qd_d, qdd_d = self._plan[k]
+        des = None  # the desired q, qd the law reports (the plan's row if it does not)
         if self.fault == FAULT_NONE:
             try:
                 if cycle != self._law_cycle:
@@ -163,56 +170,61 @@ class ServoCore:
                 if type(out) is LawOutput:
                     t, law, values = out
                     if (type(t) is _ARRAY and t.shape == _TWO and t.dtype == _F64
-                            and isfinite(t[0]) and isfinite(t[1]) and law in LAW_KINDS
-                            and len(values) == self._direct_len):
+                            and law in LAW_KINDS and len(values) == self._direct_len):
+                        t1, t2 = t.tolist()
                         try:  # numbers, or the log could not hold them (fsum refuses
                             fsum(values)  # inf - inf too: the careful path takes those)
-                            cols = values
+                            if isfinite(t1) and isfinite(t2):
+                                cols = values
                         except Exception:  # noqa: BLE001 - the careful path says what
                             pass
                 try:
                     if cols is None:
                         t, law, cols, values = self._accept(out, q_d, qd_d)
+                        t1, t2 = t.tolist()
                     tau = t
-                    q_d, qd_d, ev, self._est = cols[0:2], cols[2:4], cols[4:6], cols[6:11]
+                    des = cols[0:4]
+                    ev1, ev2 = cols[4], cols[5]
+                    self._est = cols[6:11]
                     if self._extra is not None:
                         self._extra = [values[i] for i in self._extra_index]
                     if law == TRANSITION and self._last_law != TRANSITION:
                         self.impacts += 1
                     self._last_law = law
                 except _OutputError as r:
-                    law, tau, ev = STOPPED, _ZERO2, _ZERO2
+                    law, tau, t1, t2, ev1, ev2, des = STOPPED, _ZERO2, 0.0, 0.0, 0.0, 0.0, None
                     self._law_fault(str(r), inp.k)
                 except Exception as e:  # noqa: BLE001 - an output nothing can use
-                    law, tau, ev = STOPPED, _ZERO2, _ZERO2
+                    law, tau, t1, t2, ev1, ev2, des = STOPPED, _ZERO2, 0.0, 0.0, 0.0, 0.0, None
                     self._law_fault(f"returned an output the servo cannot use "
                                     f"({type(e).__name__}: {_one_line(e)})", inp.k)
             if self.fault == FAULT_NONE:  # the law's torque through the output interlocks
                 if self.tamper is not None:
                     tau = self.tamper(tau)
-                if not (isfinite(tau[0]) and isfinite(tau[1])):
-                    self.trip(FAULT_NONFINITE, inp.k,
-                              f"torque command ({tau[0]}, {tau[1]}) N m")
-                    law, tau = STOPPED, _ZERO2
-                elif abs(tau[0]) > self.torque_limit[0] or abs(tau[1]) > self.torque_limit[1]:
+                    t1, t2 = float(tau[0]), float(tau[1])
+                lim1, lim2 = self.torque_limit
+                if not (isfinite(t1) and isfinite(t2)):
+                    self.trip(FAULT_NONFINITE, inp.k, f"torque command ({t1}, {t2}) N m")
+                    law, tau, t1, t2 = STOPPED, _ZERO2, 0.0, 0.0
+                elif abs(t1) > lim1 or abs(t2) > lim2:
                     self.saturated_ticks += 1
                     self._saturated_run += 1
                     if self._saturated_run >= self.saturation_trip_ticks:
-                        self.trip(FAULT_SATURATION, inp.k, f"torque command ({tau[0]:.1f}, "
-                                  f"{tau[1]:.1f}) N m over the amplifiers' peak "
-                                  f"({self.torque_limit[0]:g}, {self.torque_limit[1]:g}) "
-                                  f"for {self._saturated_run} ticks")
-                        law, tau = STOPPED, _ZERO2
+                        self.trip(FAULT_SATURATION, inp.k, f"torque command ({t1:.1f}, "
+                                  f"{t2:.1f}) N m over the amplifiers' peak "
+                                  f"({lim1:g}, {lim2:g}) for {self._saturated_run} ticks")
+                        law, tau, t1, t2 = STOPPED, _ZERO2, 0.0, 0.0
                 else:
                     self._saturated_run = 0
+        if des is None:
+            des = (float(q_d[0]), float(q_d[1]), float(qd_d[0]), float(qd_d[1]))
         est = self._est
-        return tau, {
-            "k": inp.k, "out_ns": inp.k * self.period_ns + self.dt_ns, "law": law,
-            "phase": phase, "cycle": cycle, "q": q, "qd": qd, "q_d": q_d, "qd_d": qd_d,
-            "ev": ev, "tau": tau, "f_n": f_n, "f_t": f_t, "sample_ns": inp.force_sample_ns,
-            "window": inp.force_window, "beta_hat": est[0:3], "xi_hat": est[3],
-            "e_vfn": est[4], "fault": self.fault, "law_telemetry": self._extra,
-        }
+        t_k = inp.k * self.period_ns
+        return tau, (
+            inp.k, t_k, t_k + self.dt_ns, law, phase, cycle, q1, q2, qd1, qd2, des[0], des[1],
+            des[2], des[3], ev1, ev2, t1, t2, f_n, f_t, self._force[k], inp.force_sample_ns,
+            inp.force_window, est[0], est[1], est[2], est[3], est[4], self.fault,
+        ), self._extra
 
     def _law_fault(self, what: str, k: int) -> None:
         """The safe stop for a failed control law, its detail naming the law."""
@@ -265,26 +277,23 @@ class ServoCore:
         trip (the log shows the arm's response): the run ends there."""
         return self.tripped_at is not None and k - self.tripped_at >= self.hold_ticks
 
-    def _check_safety(self, q: np.ndarray, qd: np.ndarray, inp: TickInput) -> None:
-        if self.fault != FAULT_NONE:
-            return
-        f = inp.force
-        isfinite = math.isfinite
+    def _check_safety(self, q1: float, q2: float, qd1: float, qd2: float, f1: float,
+                      f2: float, f3: float, inp: TickInput) -> None:
         lim = self._lim
         if inp.estop:
             self.trip(FAULT_ESTOP, inp.k, "commanded by the host")
-        elif not (isfinite(q[0]) and isfinite(q[1]) and isfinite(qd[0]) and isfinite(qd[1])):
-            self.trip(FAULT_NONFINITE, inp.k, f"resolver reading q = ({q[0]}, {q[1]}), "
-                      f"qd = ({qd[0]}, {qd[1]})")
-        elif not (isfinite(f[0]) and isfinite(f[1]) and isfinite(f[2])):
-            self.trip(FAULT_NONFINITE, inp.k, f"force field ({f[0]}, {f[1]}, {f[2]}) N")
-        elif not (lim[0] <= q[0] <= lim[1] and lim[2] <= q[1] <= lim[3]):
-            j = 0 if not lim[0] <= q[0] <= lim[1] else 1
-            self.trip(FAULT_JOINT_LIMIT, inp.k, f"q{j + 1} = {q[j]:.3f} rad outside "
+        elif not (isfinite(q1) and isfinite(q2) and isfinite(qd1) and isfinite(qd2)):
+            self.trip(FAULT_NONFINITE, inp.k, f"resolver reading q = ({q1}, {q2}), "
+                      f"qd = ({qd1}, {qd2})")
+        elif not (isfinite(f1) and isfinite(f2) and isfinite(f3)):
+            self.trip(FAULT_NONFINITE, inp.k, f"force field ({f1}, {f2}, {f3}) N")
+        elif not (lim[0] <= q1 <= lim[1] and lim[2] <= q2 <= lim[3]):
+            j, qj = (0, q1) if not lim[0] <= q1 <= lim[1] else (1, q2)
+            self.trip(FAULT_JOINT_LIMIT, inp.k, f"q{j + 1} = {qj:.3f} rad outside "
                       f"[{lim[2 * j]:g}, {lim[2 * j + 1]:g}]")
         elif inp.force_flags & FLAG_OVER_LIMIT or \
-                f[0] * f[0] + f[1] * f[1] + f[2] * f[2] > self.force_limit * self.force_limit:
-            self.trip(FAULT_FORCE_LIMIT, inp.k, f"|F| = {math.hypot(f[0], f[1], f[2]):.1f} N "
+                f1 * f1 + f2 * f2 + f3 * f3 > self.force_limit * self.force_limit:
+            self.trip(FAULT_FORCE_LIMIT, inp.k, f"|F| = {math.hypot(f1, f2, f3):.1f} N "
                       f"(limit {self.force_limit:g} N)")
 
 

@@ -48,7 +48,6 @@ class ServoStage:
         self.field = np.zeros(1, FORCE_FIELD)
         self.field["sample_ns"] = -1
         self.period_ns = to_ns(cfg["servo"]["period_s"])
-        self._f_nd = table["contact_force"].tolist()
         # the law's own telemetry (/servo/law), if it declares any beyond the estimates
         self.law_names = self.core.law_names
         self.law_ticks: list[tuple] = []
@@ -67,36 +66,30 @@ class ServoStage:
             self.field = field
         v = np.empty(7)
         sample_ns, window, flags = _read(resolver, self.field, v)
-        tau, tel = self.core.tick(TickInput(k, v[0:2], v[2:4], v[4:7], sample_ns, window,
-                                            estop, int(flags)))
+        tau, row, extra = self.core.tick(TickInput(k, v[0:2], v[2:4], v[4:7], sample_ns,
+                                                   window, estop, int(flags)))
         if clock is not None:
-            tel["out_ns"] = clock()
-        t_k = k * self.period_ns
-        q, qd, q_d, qd_d, ev, tau_, beta = (tel["q"], tel["qd"], tel["q_d"], tel["qd_d"],
-                                            tel["ev"], tel["tau"], tel["beta_hat"])
-        self.ticks.append((
-            tel["k"], t_k, tel["out_ns"], tel["law"], tel["phase"], tel["cycle"], q[0], q[1],
-            qd[0], qd[1], q_d[0], q_d[1], qd_d[0], qd_d[1], ev[0], ev[1], tau_[0], tau_[1],
-            tel["f_n"], tel["f_t"], self._f_nd[min(k, self.n - 1)],
-            tel["sample_ns"], tel["window"], beta[0], beta[1], beta[2], tel["xi_hat"],
-            tel["e_vfn"], tel["fault"]))
-        if tel["law_telemetry"] is not None:
-            self.law_ticks.append((tel["k"], t_k, *tel["law_telemetry"]))
-        if tel["law"] != self.last_law:
-            detail = LAW_NAMES[tel["law"]]
-            if tel["fault"]:
-                detail += f" ({FAULT_NAMES[tel['fault']]})"
-                self.sink(SERVO_EVENTS.topic, tel["out_ns"], {
-                    "t_ns": tel["out_ns"], "kind": "fault",
+            row = (*row[:2], clock(), *row[3:])  # out_ns: when it left
+        self.ticks.append(row)
+        out_ns, law = row[2], row[3]
+        if extra is not None:
+            self.law_ticks.append((k, row[1], *extra))
+        if law != self.last_law:
+            detail = LAW_NAMES[law]
+            fault = row[-1]
+            if fault:
+                detail += f" ({FAULT_NAMES[fault]})"
+                self.sink(SERVO_EVENTS.topic, out_ns, {
+                    "t_ns": out_ns, "kind": "fault",
                     "detail": f"safe stop, zero torque: {self.core.fault_detail}"})
-            self.sink(SERVO_EVENTS.topic, tel["out_ns"],
-                      {"t_ns": tel["out_ns"], "kind": "law", "detail": detail})
-            self.last_law = tel["law"]
+            self.sink(SERVO_EVENTS.topic, out_ns,
+                      {"t_ns": out_ns, "kind": "law", "detail": detail})
+            self.last_law = law
         if not self.defer_flush:
             self.flush_if_due(k)
-        row = np.empty(1, TORQUE)
-        _torque(k, tel["out_ns"], tau, row)
-        return row
+        torque = np.empty(1, TORQUE)
+        _torque(k, out_ns, tau, torque)
+        return torque
 
     def zero_torque(self, t_ns: int) -> np.ndarray:
         """The zero-torque command of the tick at rig time t_ns, leaving at t_ns."""
