@@ -1,14 +1,14 @@
 """The launcher's own threads out of the processors' way while a rig runs.
 
 The launcher records: it decodes the telemetry mailboxes and its writer thread compresses
-MCAP chunks (a 1 MiB zstd chunk is several milliseconds of CPU in one go). At the normal
-policy that work takes a core the lock-step chain needs: Linux's EEVDF scheduler lets a
-thread that got a core run out its slice, so a processor whose input has just come sits
-behind it for up to a few milliseconds, and the whole chain waits (`scripts.tick_trace`
-showed these stalls, and perf sched put the writer thread on the core). SCHED_IDLE
-threads only get a core nothing else wants, and any processor that wakes preempts them;
-the telemetry mailboxes hold the backlog meanwhile, and a producer that finds its mailbox
-full waits for room, which frees a core.
+MCAP chunks (a 1 MiB chunk was several milliseconds of zstd in one go; with LZ4 about 1.4
+ms). At the normal policy that work takes a core the lock-step chain needs: Linux's EEVDF
+scheduler lets a thread that got a core run out its slice, so a processor whose input has
+just come sits behind it for up to a few milliseconds, and the whole chain waits
+(`scripts.tick_trace` showed these stalls, and perf sched put the writer thread on the
+core). SCHED_IDLE threads only get a core nothing else wants, and any processor that wakes
+preempts them; the telemetry mailboxes hold the backlog meanwhile, and a producer that
+finds its mailbox full waits for room, which frees a core.
 
 Meanwhile the processors are pinned to alternate cores in the order of the tick's chain:
 a producer and the consumer polling for it never share a core, and each core's caches

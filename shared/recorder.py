@@ -1,7 +1,8 @@
 """The MCAP recorder: every telemetry channel into one file that opens in Foxglove and
 reads back with the mcap Python reader (CRCs validated). The batched channels' messages
 are protobuf (shared/protolog.py: their arrays' bytes, packed; JSON text cost 9-12 % of a
-run), the events JSON (orjson); chunks are zstd-compressed. Log and publish times are rig time, so a
+run), the events JSON (orjson); chunks are LZ4-compressed (a run's 8.7 MB in 12 ms, against
+zstd's 41 ms, for a 6.3 MB file against 5.0 MB). Log and publish times are rig time, so a
 virtual run and an inline run of the same config write identical messages.
 
 The resolved config of the run (every default, file, flag and --set applied) is stored as
@@ -64,14 +65,14 @@ class Recorder:
     message), close() (also on error).
 
     Messages are serialised in the caller's thread and handed, a chunk's worth at a time,
-    to a writer thread, which owns the MCAP writer: chunk compression (zstd releases the
+    to a writer thread, which owns the MCAP writer: chunk compression (LZ4 releases the
     GIL) overlaps the rig's work on the second core. close() hands over the rest, drains
     the queue and finishes the file."""
 
     def __init__(self, path: str | Path, config: dict | None = None) -> None:
         self.path = Path(path)
         self._f = self.path.open("wb")
-        self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
+        self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.LZ4)
         self._q: queue.Queue = queue.Queue(maxsize=16)
         self._bundle: list[dict] = []  # messages not yet handed to the writer thread
         self._bundle_bytes = 0
