@@ -9,12 +9,12 @@ from numba import njit
 
 from plant.burrs import burrs
 from plant.contact import ContactParams, contact_params
-from plant.dynamics import PEN, RECORD_WIDTH, T, advance, write_record
+from plant.dynamics import PEN, RECORD_WIDTH, T, advance, truth_rows, write_record
 from plant.ground_truth import ContactMonitor, _track
 from plant.resolver import Resolver
 from plant.sensor import AnalogFrontEnd, SensorParams, front_end_chunk
 from shared.arm import ArmParams, arm_params, saturate
-from shared.records import ANALOG
+from shared.records import ANALOG, TRUTH
 from shared.surface import Surface, true_surface
 
 # The chunk kernel takes its constants as one flat array (numba unboxes a NamedTuple
@@ -44,12 +44,13 @@ def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
            gauge_of_wrench: np.ndarray, bias: np.ndarray, drift: np.ndarray, lp: np.ndarray,
            lp_state: np.ndarray, ring: np.ndarray, ring_pos: np.ndarray,
            mon_state: np.ndarray, touches: np.ndarray, losses: np.ndarray, out: np.ndarray,
-           lines_v: np.ndarray, lines_step: np.ndarray) -> tuple:
+           lines_v: np.ndarray, lines_step: np.ndarray, truth: np.ndarray) -> tuple:
     """One chunk of plant steps in one call: saturate the commands, integrate (records
-    into out), fold the records into the contact monitor and the sensor front end (analog
-    lines into lines_v, lines_step and the ring). Returns (saturated steps, touches,
-    losses). It releases the GIL (the longest kernel of a tick): under the inline clock
-    the recorder's writer thread compresses and writes meanwhile, not all at close."""
+    into out, and as the truth telemetry's rows into truth), fold the records into the
+    contact monitor and the sensor front end (analog lines into lines_v, lines_step and
+    the ring). Returns (saturated steps, touches, losses). It releases the GIL (the
+    longest kernel of a tick): under the inline clock the recorder's writer thread
+    compresses and writes meanwhile, not all at close."""
     arm, cp, surf, sp, h, burr_w, gap = unpack_constants(fp, seed)
     n = out.shape[0]
     sat = 0
@@ -63,6 +64,7 @@ def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
         b1, b2 = saturate(b1, b2, arm)
     advance(state, np.array([a1, a2]), np.array([b1, b2]), n_a, step0, h, arm, cp, surf,
             burr_pos, burr_h, burr_w, out)
+    truth_rows(out, truth)
     nt, nl = _track(out[:, T], out[:, PEN], gap, mon_state, touches, losses)
     front_end_chunk(out, sp, gauge_of_wrench, bias, drift, lp, lp_state, True, ring, ring_pos,
                     lines_v, lines_step)
@@ -99,6 +101,7 @@ class Plant:
              self.h, self.burr_w, self.monitor.gap], dtype=float)
         self._seed = fe.params.seed
         self._touches, self._losses = np.empty(0), np.empty(0)  # the kernel's event buffers
+        self.last_truth = np.empty(0, TRUTH)  # the last chunk's steps as truth telemetry rows
 
     def record(self) -> np.ndarray:
         """The plant's record (columns of plant.dynamics) at the current instant, (1, w)."""
@@ -128,6 +131,7 @@ class Plant:
         plant.dynamics) and feeds them to the sensor and the contact monitor."""
         out = np.empty((n_steps, RECORD_WIDTH))
         lines = np.empty(n_steps, ANALOG)
+        truth = np.empty(n_steps, TRUTH)
         if self._touches.size < n_steps:
             self._touches, self._losses = np.empty(n_steps), np.empty(n_steps)
         fe, mon = self.front_end, self.monitor
@@ -136,8 +140,9 @@ class Plant:
             n_steps if tau_next is None else n_first, self.steps, self.burr_pos, self.burr_h,
             fe.gauge_of_wrench, fe.bias, fe.drift, fe.lp, fe._state, fe.lines.ring,
             fe.lines.pos, mon._state, self._touches, self._losses, out, lines["v"],
-            lines["step"])
+            lines["step"], truth)
         fe.last_lines = lines
+        self.last_truth = truth
         self.steps += n_steps
         self.saturated_steps += sat
         if nt:

@@ -171,3 +171,13 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
         row[0], row[1], row[2], row[3], row[4] = t_end, q1, q2, qd1, qd2
         row[5], row[6], row[7], row[8], row[9] = p[2], p[3], p[4], p[5], p[6]
     state[0], state[1], state[2], state[3] = q1, q2, qd1, qd2
+
+
+@njit(cache=True)
+def truth_rows(out: np.ndarray, truth: np.ndarray) -> None:
+    """The step records out as the truth telemetry's rows (shared.records.TRUTH)."""
+    for k in range(out.shape[0]):
+        r, row = truth[k], out[k]
+        r.t_ns = np.int64(np.rint(row[T] * 1e9))
+        r.q1, r.q2, r.qd1, r.qd2 = row[Q1], row[Q2], row[QD1], row[QD2]
+        r.f_n, r.f_t, r.pen = row[FN], row[FT], row[PEN]

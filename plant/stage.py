@@ -11,7 +11,7 @@ import numpy as np
 
 from plant.core import Plant
 from plant.resolver import reading
-from shared.records import PLANT_STEP, RESOLVER, to_ns
+from shared.records import RESOLVER, to_ns
 from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH
 
 Sink = Callable[[str, int, dict], None]
@@ -48,9 +48,9 @@ class PlantStage:
     def step(self, k: int, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Integrate [t_k, t_k+1) under tau_k-1 then tau_k: (resolver at k+1, analog rows)."""
         p = self.plant
-        recs = p.advance(self.tau_prev, self.steps, tau, self.before)
+        p.advance(self.tau_prev, self.steps, tau, self.before)
         self.tau_prev = tau
-        self._telemetry(k * self.tick_ns, recs)
+        self._telemetry(k * self.tick_ns)
         return self.resolver(k + 1), self.analog()
 
     def run_ahead(self, n_steps: int, tau: np.ndarray) -> np.ndarray:
@@ -58,12 +58,13 @@ class PlantStage:
         command; the analog rows (the lines up to the chunk's end)."""
         p = self.plant
         t0 = p.steps * to_ns(p.h)
-        self._telemetry(t0, p.advance(tau, n_steps))
+        p.advance(tau, n_steps)
+        self._telemetry(t0)
         return self.analog()
 
-    def _telemetry(self, t_ns: int, recs: np.ndarray) -> None:
+    def _telemetry(self, t_ns: int) -> None:
         p = self.plant
-        self.sink(PLANT_TRUTH.topic, t_ns, np.frombuffer(recs, PLANT_STEP))
+        self.sink(PLANT_TRUTH.topic, t_ns, p.last_truth)
         mon = p.monitor
         if len(mon.touches) > self._touch or len(mon.losses) > self._loss:
             for t_ev in mon.touches[self._touch:]:

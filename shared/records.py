@@ -77,10 +77,15 @@ TORQUE = np.dtype([
     ("tau", np.float64, 2),
 ])
 
-# Plant -> telemetry (its true state): one integrated step, the columns of the plant's step
-# records (plant.dynamics), so a chunk of records is viewed as these rows without a copy.
+# One integrated step of the plant: the columns of its step records (plant.dynamics).
 PLANT_STEP = np.dtype([(name, np.float64) for name in (
     "t", "q1", "q2", "qd1", "qd2", "fx", "fy", "f_n", "f_t", "pen")])
+
+# Plant -> telemetry (its true state at every step), as the log keeps it: the step's time
+# in ns and its state in float32 (36 bytes a step, not 80: at 10 kHz these rows are most
+# of what goes through the telemetry mailboxes). The plant's kernel writes them.
+TRUTH = np.dtype([("t_ns", np.int64), *((name, np.float32) for name in (
+    "q1", "q2", "qd1", "qd2", "f_n", "f_t", "pen"))])
 
 # Plant -> force DSP (the sensor's analog lines): one row per plant step.
 ANALOG = np.dtype([

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.records import FORCE_FIELD as FIELD_RECORD
-from shared.records import FORCE_RECORD, PLANT_STEP, join
+from shared.records import FORCE_RECORD, TRUTH, join
 
 
 @dataclass(frozen=True)
@@ -60,17 +60,9 @@ class Channel:
 
 _I, _N, _S = "integer", "number", "string"
 
-def _truth_message(rows: np.ndarray) -> dict:
-    """The plant's step records (PLANT_STEP) as the truth stream logs them."""
-    msg = {"t_ns": np.rint(rows["t"] * 1e9).astype(np.int64)}
-    for name in ("q1", "q2", "qd1", "qd2", "f_n", "f_t", "pen"):
-        msg[name] = rows[name].astype(np.float32)
-    return msg
-
-
 PLANT_TRUTH = Channel("/plant/truth", "True plant state at every integration step", {
     "t_ns": _I, "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "f_n": _N, "f_t": _N, "pen": _N,
-}, batched=True, rows=PLANT_STEP, convert=_truth_message, single=True)
+}, batched=True, rows=TRUTH, single=True)
 PLANT_EVENTS = Channel("/plant/events", "True contact events: touch (penetration > 0) and "
                        "loss (tip left by more than the loss gap)",
                        {"t_ns": _I, "kind": _S}, batched=False)
