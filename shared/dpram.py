@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import threading
 import time
-from array import array
 from multiprocessing import resource_tracker, shared_memory
 
 import msgpack
@@ -48,6 +47,9 @@ def fence() -> None:
     every later load; it costs about 0.1 us."""
     _FENCE.acquire()
     _FENCE.release()
+
+
+_I64 = np.dtype(np.int64).char  # numpy's int64 as a buffer format ("l" on LP64 Linux)
 
 
 def _words(buf: memoryview, offset: int, nbytes: int, fmt: str = "B") -> memoryview:
@@ -194,9 +196,12 @@ class Ring:
         self._isz = isz = self.dtype.itemsize
         self._hq = _words(buf, offset, 8, "Q")  # records ever written
         base = offset + _ALIGN
-        self._sq = _words(buf, base, 8 * slots, "q")  # each slot's stamp
+        # each slot's stamp, in numpy's int64 format, so a batch's stamps go in and are
+        # checked as one memoryview of an np.arange (building them from a range of Python
+        # ints was most of a 40-record hand-off)
+        self._sq = _words(buf, base, 8 * slots, _I64)
         self._rb = _words(buf, base + _align(8 * slots), isz * slots)  # the records' bytes
-        self._rewriting = memoryview(array("q", [-1]) * slots)
+        self._rewriting = memoryview(np.full(slots, -1, np.int64))
         self.empty = np.empty(0, self.dtype)  # what a reader gets when nothing is new
 
     @staticmethod
@@ -215,8 +220,8 @@ class Ring:
 
     def write(self, records: np.ndarray) -> None:
         """Append records (any number; a batch larger than the ring keeps its tail)."""
-        recs = np.atleast_1d(records)
-        if recs.dtype != self.dtype:
+        recs = records if records.ndim == 1 else records.reshape(-1)
+        if recs.dtype is not self.dtype and recs.dtype != self.dtype:
             recs = recs.astype(self.dtype)
         n = recs.size
         data = recs.tobytes()  # one contiguous copy, in order
@@ -232,10 +237,17 @@ class Ring:
         keep = min(n, self.slots)  # a batch larger than the ring: only its tail survives,
         first = head + n - keep    # but every record still takes its sequence number
         src = memoryview(data)[(n - keep) * isz:]
-        for s0, s1, r0 in self.spans(first, keep):
-            sq[s0:s1] = self._rewriting[:s1 - s0]  # sync: these slots are being rewritten
-            rb[s0 * isz:s1 * isz] = src[r0 * isz:(r0 + s1 - s0) * isz]
-            sq[s0:s1] = array("q", range(first + r0, first + r0 + s1 - s0))  # sync: whole
+        stamps = memoryview(np.arange(first, first + keep, dtype=np.int64))
+        i = first % self.slots
+        if i + keep <= self.slots:  # one run of slots
+            sq[i:i + keep] = self._rewriting[:keep]  # sync: these slots are being rewritten
+            rb[i * isz:(i + keep) * isz] = src
+            sq[i:i + keep] = stamps  # sync: now they hold their records
+        else:
+            for s0, s1, r0 in self.spans(first, keep):
+                sq[s0:s1] = self._rewriting[:s1 - s0]  # sync: these are being rewritten
+                rb[s0 * isz:s1 * isz] = src[r0 * isz:(r0 + s1 - s0) * isz]
+                sq[s0:s1] = stamps[r0:r0 + s1 - s0]  # sync: now they hold their records
         self._hq[0] = head + n  # sync: publish after the slots are whole
 
 
@@ -277,21 +289,23 @@ class RingReader:
                 return np.frombuffer(data, ring.dtype)
             self.lost += 1
             return ring.empty
-        runs = ring.spans(first, n)
-        data = bytearray()
-        for s0, s1, _ in runs:
-            data += rb[s0 * isz:s1 * isz]  # copy the records first,
-        stamps = sq[runs[0][0]:runs[0][1]].tolist()  # sync: then the stamps
-        if len(runs) > 1:
-            stamps += sq[runs[1][0]:runs[1][1]].tolist()
+        i = first % ring.slots
+        if i + n <= ring.slots:  # one run of slots
+            data = bytearray(rb[i * isz:(i + n) * isz])  # copy the records first,
+            stamps = bytes(sq[i:i + n])  # sync: then the stamps
+        else:  # the run wraps round the ring's end
+            a = ring.slots - i
+            data = bytearray(rb[i * isz:]) + rb[:(n - a) * isz]  # copy the records first,
+            stamps = bytes(sq[i:]) + bytes(sq[:n - a])  # sync: then the stamps
         self.next += n
         out = np.frombuffer(data, ring.dtype)
         # a stamp that is not the sequence wanted: the slot was rewritten while (or
         # before) it was copied, by a writer that lapped this reader
-        if stamps == list(range(first, first + n)):
+        want = np.arange(first, first + n, dtype=np.int64)
+        if stamps == want.tobytes():
             self.read_count += n
             return out
-        ok = np.array(stamps) == np.arange(first, first + n)
+        ok = np.frombuffer(stamps, np.int64) == want
         good = int(np.count_nonzero(ok))
         self.lost += n - good
         self.read_count += good
