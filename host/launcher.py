@@ -75,6 +75,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     log = _Log(rec)
     bells: dict[str, Doorbell] = {}
     deaths: _DeathWatch | None = None
+    pss: dict[str, float] | None = None
     sigint = _Sigint()
     try:
         for name, parts in lay.items():
@@ -112,7 +113,6 @@ def run_processes(cfg: dict, out_dir: Path | None,
         dog.restart(time.monotonic() + delay)  # they sleep until the start instant
         for p in PROCESSORS:
             bells[p].ring()
-        memory = _MemorySampler(procs)
         pids = [p.pid for p in procs.values()]
         alone = quiet(others.share(pids))
         try:
@@ -124,8 +124,6 @@ def run_processes(cfg: dict, out_dir: Path | None,
                     got_any = log.pump()
                     dog.check()
                     sigint.check()
-                    if not log.done:
-                        memory.sample(clock.wm_servo_dsp.get() / max(1, n_ticks))
                     if progress is not None:
                         progress(clock.wm_servo_dsp.get(), n_ticks)
                     if not got_any:
@@ -144,6 +142,10 @@ def run_processes(cfg: dict, out_dir: Path | None,
                 if not got:
                     wait_until(lambda: False, 0.002, bell=bells["recorder"])
             raise
+        pss = _rig_pss(procs)  # every processor has finished and waits for its release
+        clock.release.write(np.int64(1))  # sync: they exit on it
+        for p in PROCESSORS:
+            bells[p].ring()
         for p, proc in procs.items():
             proc.join(10)
             if proc.exitcode != 0:
@@ -191,7 +193,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
              "saturated_steps": None, "impacts": None,
              "peak_rss_mb": {**{p: m["peak_rss_mb"] for p, m in last.items()},
                              "launcher": peak_rss_mib()},
-             "pss_mb": memory.peak, "counters": counters, "timing": timing}
+             "pss_mb": pss, "counters": counters, "timing": timing}
     if timing:
         facts["lateness_s"] = {p: t["lateness_s"] for p, t in timing.items()}
         facts["deadline_misses"] = {p: t["deadline_misses"] for p, t in timing.items()}
@@ -292,34 +294,22 @@ def _stop(procs: dict[str, mp.Process], log: _Log) -> None:
         pass
 
 
-class _MemorySampler:
-    """The rig's memory as the sum of its processes' PSS, all read at one instant (a
+def _rig_pss(procs: dict[str, mp.Process]) -> dict[str, float] | None:
+    """The rig's memory as each process's PSS, all read at one instant: the end of the
+    run, every processor finished but not yet released (shared/process.py Peer.finish),
+    when the launcher holds every message and each processor all it built: the peak. A
     forked process shares most pages with its parent, so their RSS add up to far more
-    than the rig uses). Keeps the sample with the largest total.
+    than the rig uses; their PSS add up to what it uses.
 
-    Reading a process's PSS walks its page tables under its memory-map lock, which
-    stalls it for a moment (measured: it raised the wall-clock DSP's p99 lateness from
-    0.14 to 1.3 ms when read every 0.5 s), so it is read only at a few points of the run;
-    the rig's memory grows with the run (the launcher keeps every message for the
-    summary), so the last point is the peak."""
-
-    AT = (0.5, 0.95)  # fractions of the run
-
-    def __init__(self, procs: dict[str, mp.Process]) -> None:
-        self.pids = {"launcher": os.getpid(), **{p: proc.pid for p, proc in procs.items()}}
-        self.peak: dict[str, float | None] | None = None
-        self._due = list(self.AT)
-
-    def sample(self, done: float) -> None:
-        if not self._due or done < self._due[0]:
-            return
-        while self._due and done >= self._due[0]:
-            self._due.pop(0)
-        now = {p: pss_mib(pid) for p, pid in self.pids.items()}
-        if any(v is None for v in now.values()):
-            return
-        if self.peak is None or sum(now.values()) > sum(self.peak.values()):
-            self.peak = now
+    Reading a process's PSS walks its page tables under its memory-map lock, about 3 ms
+    a process, and stalls it meanwhile (it raised the wall-clock DSP's p99 lateness from
+    0.14 to 1.3 ms when read every 0.5 s): at the end it costs the run nothing else. Read
+    during the run instead, it waited for the recording loop, which runs at the idle
+    policy and so only got a core when a processor found its telemetry mailbox full and
+    stopped the chain. None if a process was gone."""
+    now = {"launcher": pss_mib(os.getpid()), **{p: pss_mib(proc.pid) for p, proc in
+                                                 procs.items()}}
+    return None if any(v is None for v in now.values()) else now
 
 
 class _DeathWatch:

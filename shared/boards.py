@@ -43,7 +43,8 @@ def layouts(table_rows: int) -> dict[str, tuple]:
         + tuple(RegisterSpec(f"asleep_{p}", I64) for p in PROCESSORS)
         + (RegisterSpec("table_rows", I64), RegisterSpec("start_ns", I64),
            RegisterSpec("abort", I64), RegisterSpec("faulted", I64),
-           RegisterSpec("estop_request", I64), RegisterSpec("silent_dsp", I64)),
+           RegisterSpec("estop_request", I64), RegisterSpec("silent_dsp", I64),
+           RegisterSpec("release", I64)),
         "motor": (RingSpec("torque", TORQUE, 64), RingSpec("resolver", RESOLVER, 64)),
         "analog": (RingSpec("lines", ANALOG, 2048),),
         "force": (RingSpec("records", FORCE_RECORD, 4096),),

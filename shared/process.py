@@ -24,6 +24,9 @@ WAIT_S = 60.0  # longest any process waits for a peer before it gives up
 # After an abort a processor hands the recorder what it still holds for at most this long
 # (the launcher drains the mailboxes meanwhile); then it exits regardless.
 FLUSH_S = 1.0
+# A finished processor waits this long at most for the launcher to read its memory and
+# release it (the launcher may be gone).
+RELEASE_S = 5.0
 # A wait polls a computing producer for at most this long, then sleeps on its doorbell (a
 # tick's work is well under a millisecond; one that takes longer has stalled or stopped).
 _POLL_S = 0.005
@@ -304,6 +307,12 @@ class Peer:
                               wait_s=WAIT_S):
             raise TimeoutError(f"{self.me}: the recorder stopped reading telemetry")
         self.spec.bells["recorder"].ring()
+        # the launcher reads every process's memory at the one instant they all still
+        # live with all they have built, the end of the run, and then releases us
+        release, abort = self.clock.release, self.clock.abort
+        deadline = time.monotonic() + RELEASE_S
+        while release.get() == 0 and abort.get() == 0 and time.monotonic() < deadline:
+            self.bell.wait(0.01)  # sync: the launcher rings every bell as it releases
         for b in self.boards.values():
             b.close()
 
