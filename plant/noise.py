@@ -1,6 +1,7 @@
-"""Counter-based Gaussian noise: the value for (seed, step, channel) is a pure function of
-those three numbers, so a run's noise does not depend on how its steps are chunked, which
-process computes them, or in what order (splitmix64 + Box-Muller)."""
+"""Counter-based Gaussian noise: the values for (seed, step, pair of channels) are a pure
+function of those three numbers, so a run's noise does not depend on how its steps are
+chunked, which process computes them, or in what order (splitmix64 + Box-Muller, both
+halves of each transform used)."""
 
 from __future__ import annotations
 
