@@ -10,7 +10,6 @@ deadlines when it finishes."""
 
 from __future__ import annotations
 
-import collections
 import multiprocessing as mp
 import os
 import secrets
@@ -235,10 +234,6 @@ class _Sigint:
             self._old = None
 
 
-# Messages recorded in one pump before the loop looks round (watchdog, Ctrl-C) again.
-_RECORD_PER_PUMP = 64
-
-
 class _Log:
     """The recorder's side of the telemetry mailboxes: every message into the MCAP and
     into memory (for the summary), and each processor's last word: "done" (with a safe
@@ -250,7 +245,6 @@ class _Log:
         self.messages: dict[str, list[tuple[int, dict]]] = {}
         self.done: dict[str, dict] = {}
         self.errors: dict[str, str] = {}
-        self._pending: collections.deque = collections.deque()  # received, not recorded
 
     def write(self, topic: str, t_ns: int, msg: dict) -> None:
         self.messages.setdefault(topic, []).append((t_ns, msg))
@@ -258,39 +252,20 @@ class _Log:
             self.rec.write(topic, t_ns, msg)
 
     def pump(self) -> bool:
-        """Receive what the processors have sent and record some of it; True if anything
-        came or is still to record (call again). A processor that finds its mailbox full
-        waits for room, and the chain with it; and the recording loop, at the idle
-        policy, gets a core only then, with its last messages still to record. So every
-        mailbox is emptied first, and again after every few messages recorded (a look
-        at an empty mailbox is a microsecond): recording the others' backlog before
-        reaching the full one kept its processor waiting 40 ms."""
-        got = self._receive()
-        for n in range(_RECORD_PER_PUMP):
-            if not self._pending:
-                return got
-            self._record(*self._pending.popleft())
-            if n % 8 == 7:
-                self._receive()
-        return True
-
-    def _receive(self) -> bool:
+        """Receive what the processors have sent; True if anything came."""
         got = False
         for p, box in self.boxes:
-            for m in box.receive():
-                self._pending.append((p, *m))
+            for topic, t_ns, msg in box.receive():
                 got = True
+                if topic == "done":
+                    self.done[p] = msg
+                    if msg.get("fault"):
+                        raise RigFaultError(p, f"{p} safe stop: {msg['fault']}")
+                elif topic == "error":
+                    self.errors[p] = msg["reason"]
+                elif topic != "aborted":
+                    self.write(topic, t_ns, as_message(topic, msg))
         return got
-
-    def _record(self, p: str, topic: str, t_ns: int, msg: dict) -> None:
-        if topic == "done":
-            self.done[p] = msg
-            if msg.get("fault"):
-                raise RigFaultError(p, f"{p} safe stop: {msg['fault']}")
-        elif topic == "error":
-            self.errors[p] = msg["reason"]
-        elif topic != "aborted":
-            self.write(topic, t_ns, as_message(topic, msg))
 
 
 def _stop(procs: dict[str, mp.Process], log: _Log) -> None:
@@ -314,8 +289,7 @@ def _stop(procs: dict[str, mp.Process], log: _Log) -> None:
     for proc in procs.values():
         proc.join(1)
     try:
-        while log.pump():  # the last words of those that exited meanwhile
-            pass
+        log.pump()  # the last words of those that exited meanwhile
     except Exception:  # noqa: BLE001, S110
         pass
 
