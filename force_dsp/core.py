@@ -28,6 +28,7 @@ from shared.force_filter import (
     make_filter,
 )
 from shared.records import (
+    ANALOG,
     FLAG_OVER_LIMIT,
     FLAG_SATURATED,
     FORCE_RECORD,
@@ -171,11 +172,17 @@ class ForceDspCore:
         spare = copy.deepcopy(self)
         if spare.filter is not None:
             spare.filter.prime()
-        spare.bias_v = np.zeros(6)
         lines = AnalogLines(1e-4, 16)
         lines.append(0, np.zeros((16, 7)))
-        for n in (1, 4):
-            spare.sample_and_process(lines, adc, np.arange(n, dtype=np.int64) * 100_000)
+        # and the lock-step DSP's: the analog board's ring in place (shared.analog
+        # BoardLines), its voltages a strided view of the ANALOG records
+        board = AnalogLines(1e-4, 16)
+        board.ring, board.pos[:] = np.zeros(16, ANALOG)["v"], (0, 16)
+        spare.bias_v = np.zeros(6)
+        for ring in (lines, board):
+            ring.sample(np.array([1e-4]))  # the unbiased path's interpolation
+            for n in (1, 4):
+                spare.sample_and_process(ring, adc, np.arange(n, dtype=np.int64) * 100_000)
 
     def wrench(self, counts: np.ndarray, temperature: np.ndarray,
                saturated: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:

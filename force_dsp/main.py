@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from force_dsp.stage import ForceDspStage
+from shared.analog import BoardLines
 from shared.commands import apply_force_dsp_setup
 from shared.dpram import RingReader, wait_until
 from shared.inject import InjectedOutput, Injector
@@ -57,16 +58,14 @@ def _setup_command(peer: Peer) -> dict:
 
 
 def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput) -> None:
-    analog = peer.boards["analog"]
-    lines = RingReader(analog.lines)
+    lines = BoardLines(peer.boards["analog"].lines, spec.cfg["plant"]["integration"]["step_s"])
+    stage.sample_in_place(lines)  # nothing rewrites them while this tick samples them
     for k in range(spec.n_ticks):
         # the plant has integrated to t_k+1; it is computing once the torque of k is out
         peer.wait("plant", k + 1, lambda k=k: peer.watermark("servo_dsp") > k)
-        rows = lines.read()
-        if lines.lost:
+        if lines.catch_up():
             raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows by tick {k} "
                                "(ring overrun)")
-        stage.receive(rows)
         out.write((k + 1) * stage.T, stage.step(k))
         peer.publish(k + 1, "host", "servo_dsp")
         peer.beat()

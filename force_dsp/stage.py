@@ -11,7 +11,7 @@ import numpy as np
 
 from force_dsp.adc import Adc
 from force_dsp.core import ForceDspCore, published, sample_times_ns
-from shared.analog import AnalogLines
+from shared.analog import AnalogLines, BoardLines
 from shared.records import FORCE_RECORD, join, to_ns
 from shared.telemetry import FORCE_SAMPLES
 
@@ -42,6 +42,11 @@ class ForceDspStage:
     def receive(self, rows: np.ndarray) -> None:
         """Analog-line rows from the plant (in step order)."""
         self.lines.append_lines(rows)
+
+    def sample_in_place(self, lines: BoardLines) -> None:
+        """Sample the analog board's ring in place from now on (lock-step clocks only:
+        shared.analog.BoardLines says why), not a copy of it."""
+        self.lines = lines
 
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""

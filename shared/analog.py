@@ -1,7 +1,8 @@
 """The sensor's analog lines as the force DSP sees them: one row per plant step (six
 bridge voltages and the temperature channel), sampled at any instant by linear
 interpolation. The plant fills it as it integrates; the DSP, in its own process, fills
-its copy from the analog-lines ring. One implementation, so both see the same numbers."""
+its copy from the analog-lines ring, or under the lock-step clocks samples that ring in
+place (BoardLines). One implementation, so both see the same numbers."""
 
 from __future__ import annotations
 
@@ -100,3 +101,44 @@ class AnalogLines:
         out = np.empty((times.size, WIDTH))
         _interpolate(self.ring, self.h, self._next - 1, times, out)
         return out
+
+
+class BoardLines(AnalogLines):
+    """The analog board's ring (shared.dpram.Ring of ANALOG records, one per plant step
+    from step 0, so record k is step k), sampled in place: the lock-step DSP samples the
+    rows the plant has written without copying them out first (the copy and the append
+    were 27 us of the DSP's tick, mostly cache lines moving from the plant's core).
+
+    Only under a lock-step clock: the plant writes the next rows only after the servo's
+    next torque, which waits for the host, which waits for the DSP, so no slot the DSP
+    samples changes while it samples. catch_up() checks each tick's new rows by their
+    stamps (a flood or an overrun shows as lost rows, as a copying reader would count)."""
+
+    def __init__(self, ring, step_s: float) -> None:  # noqa: ANN001 - a shared.dpram.Ring
+        self.h = step_s
+        self.board = ring
+        slots = ring.slots_view()
+        self.ring = slots["v"]  # (slots, 7), the slots' voltages in place
+        self._steps = slots["step"]
+        self.pos = np.array([0, 0], np.int64)  # first step, step after the newest
+        self.lost = 0
+
+    def catch_up(self) -> int:
+        """Take in the rows written since the last call; returns how many were lost (a
+        ring overrun, or rows that are not the steps that follow)."""
+        board = self.board
+        head = board.written  # sync: rows below head are whole
+        seen = int(self.pos[1])
+        n = head - seen
+        if n <= 0:
+            return 0
+        if n > board.slots:  # overrun: the oldest of them are gone, as a copying reader
+            lost = n - board.slots  # would count
+        elif (not board.holds(seen, n) or int(self._steps[seen % board.slots]) != seen
+              or int(self._steps[(head - 1) % board.slots]) != head - 1):
+            lost = n  # not the steps that follow (rewritten, or not one row a step)
+        else:
+            self.pos[1] = head
+            return 0
+        self.lost += lost
+        return lost

@@ -212,6 +212,23 @@ class Ring:
     def written(self) -> int:
         return self._hq[0]
 
+    def slots_view(self) -> np.ndarray:
+        """The slots in place, (slots,) records of the ring's dtype: slot seq % slots holds
+        record seq. For a reader that reads in place, which is safe only where nothing
+        rewrites the slots it reads meanwhile (the lock-step clocks' consumer of a
+        producer that waits for it); it checks what it reads with holds()."""
+        return np.frombuffer(self._rb, self.dtype)
+
+    def holds(self, first: int, n: int) -> bool:
+        """Whether the slots of records first .. first + n - 1 hold exactly those (their
+        stamps, read after the reader's data: a lapped or rewritten slot says so)."""
+        i = first % self.slots
+        want = np.arange(first, first + n, dtype=np.int64).tobytes()
+        if i + n <= self.slots:
+            return bytes(self._sq[i:i + n]) == want  # sync: stamps after the data
+        a = self.slots - i
+        return bytes(self._sq[i:]) + bytes(self._sq[:n - a]) == want
+
     def spans(self, first: int, n: int) -> list[tuple[int, int, int]]:
         """Sequence numbers first .. first + n - 1 as (slot_from, slot_to, offset) runs."""
         i = first % self.slots

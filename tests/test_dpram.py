@@ -306,3 +306,37 @@ def test_ring_sequence_survives_many_laps(segment):
     assert reader.lost == 0 and ring.written == 100_000
     ring.write(np.zeros(20, REC))  # more than the ring holds at once
     assert reader.read().size == 8 and reader.lost == 12
+
+
+def _lines(first_step: int, n: int) -> np.ndarray:
+    from shared.records import ANALOG
+
+    rows = np.zeros(n, ANALOG)
+    rows["step"] = np.arange(first_step, first_step + n)
+    rows["v"] = np.sin(np.arange(first_step, first_step + n))[:, None] * np.arange(1, 8)
+    return rows
+
+
+def test_lines_sampled_in_place_read_as_a_copy_does_and_a_flood_is_lost_rows(segment):
+    from shared.analog import AnalogLines, BoardLines
+
+    h = 1e-4
+    ring = Ring(segment.buf, 0, _lines(0, 1).dtype, 64)
+    board, copied = BoardLines(ring, h), AnalogLines(h, ring.slots)
+    reader = RingReader(ring)
+    for first, n in [(0, 1), *((s, 40) for s in range(1, 200, 40))]:  # as the plant writes
+        ring.write(_lines(first, n))  # (step 0, then a tick's steps), round a 64-slot ring
+        copied.append_lines(reader.read())
+        assert board.catch_up() == 0
+        span = copied.span()
+        times = span[0] + (span[1] - span[0]) * np.array([0.0, 0.31, 0.8, 1.0])
+        np.testing.assert_array_equal(board.sample(times), copied.sample(times))
+    assert board.lost == 0
+    ring.write(np.repeat(_lines(400, 1), ring.slots + 1))  # a flood: more than the ring holds
+    assert board.catch_up() == 1 and board.lost == 1  # as a copying reader would count
+    other = Ring(segment.buf, 1 << 19, ring.dtype, 64)
+    skipped = BoardLines(other, h)
+    other.write(_lines(0, 1))
+    assert skipped.catch_up() == 0
+    other.write(_lines(2, 40))  # step 1 missing: these are not the steps that follow
+    assert skipped.catch_up() == 40
