@@ -77,7 +77,7 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field) -> No
     for k in range(spec.n_ticks):
         # the DSP's records to t_k+1; it is computing once the plant is at t_k+1
         peer.wait("force_dsp", k, lambda k=k: peer.watermark("plant") > k + 1)
-        recs = records.read()
+        recs = records.read_in_place()  # the DSP writes again only after my hand-off
         if records.lost:
             raise RuntimeError(f"host: lost {records.lost} force records by tick {k} "
                                "(ring overrun)")

@@ -280,6 +280,36 @@ class RingReader:
         self.next = max(0, ring.written - 1) if latest_only else 0
         self.lost = 0
         self.read_count = 0  # records returned
+        self._slots: np.ndarray | None = None  # the ring's slots in place (read_in_place)
+
+    def read_in_place(self) -> np.ndarray:
+        """read() for a lock-step consumer: the new records as a view of the ring's slots
+        (a copy only where they wrap round its end), not copied out. Safe only while
+        nothing rewrites those slots: under the lock-step clocks the producer writes again
+        only after this consumer has handed off (and the caller is done with the view).
+        Lost records are counted as read() counts them; stamps that are not the sequence
+        (a flood) count the batch lost."""
+        ring = self.ring
+        head = ring.written  # sync: records below head are whole
+        if head - self.next > ring.slots:  # lapped: these are gone
+            self.lost += head - ring.slots - self.next
+            self.next = head - ring.slots
+        n = head - self.next
+        if n <= 0:
+            return ring.empty
+        first = self.next
+        self.next = head
+        if not ring.holds(first, n):
+            self.lost += n
+            return ring.empty
+        self.read_count += n
+        i = first % ring.slots
+        if self._slots is None:
+            self._slots = ring.slots_view()
+        if i + n <= ring.slots:
+            return self._slots[i:i + n]
+        tail = self._slots[i:].tobytes() + self._slots[:n - (ring.slots - i)].tobytes()
+        return np.frombuffer(bytearray(tail), ring.dtype)  # (np.concatenate of records is slow)
 
     def read(self, max_records: int | None = None) -> np.ndarray:
         ring = self.ring

@@ -340,3 +340,17 @@ def test_lines_sampled_in_place_read_as_a_copy_does_and_a_flood_is_lost_rows(seg
     assert skipped.catch_up() == 0
     other.write(_lines(2, 40))  # step 1 missing: these are not the steps that follow
     assert skipped.catch_up() == 40
+
+
+def test_an_in_place_read_gives_the_records_a_copying_read_would(segment):
+    ring = Ring(segment.buf, 0, REC, 8)
+    in_place, copying = RingReader(ring), RingReader(ring)
+    batch = np.zeros(5, REC)
+    for start in range(0, 400, 5):  # round an 8-slot ring: views, and copies at the wrap
+        batch["a"] = np.arange(start, start + 5)
+        ring.write(batch)
+        np.testing.assert_array_equal(in_place.read_in_place(), copying.read())
+    assert in_place.read_count == copying.read_count == 400
+    ring.write(np.zeros(20, REC))  # more than the ring holds: lost, counted as read() does
+    assert in_place.read_in_place().size == copying.read().size == 8
+    assert in_place.lost == copying.lost == 12
