@@ -25,6 +25,8 @@ from multiprocessing import resource_tracker, shared_memory
 import msgpack
 import numpy as np
 
+from shared.records import join
+
 _U64 = np.dtype(np.uint64)
 _I64 = np.dtype(np.int64)
 _ALIGN = 64  # cache line: keep the writer's sequence away from the readers' data
@@ -219,15 +221,18 @@ class Ring:
         producer that waits for it); it checks what it reads with holds()."""
         return np.frombuffer(self._rb, self.dtype)
 
-    def holds(self, first: int, n: int) -> bool:
-        """Whether the slots of records first .. first + n - 1 hold exactly those (their
-        stamps, read after the reader's data: a lapped or rewritten slot says so)."""
+    def stamps(self, first: int, n: int) -> bytes:
+        """The stamps (int64) of the slots of records first .. first + n - 1, as they are
+        now: a reader takes them after its data, and a stamp that is not its record's
+        sequence number says the slot was rewritten (lapped) meanwhile or before."""
         i = first % self.slots
-        want = np.arange(first, first + n, dtype=np.int64).tobytes()
         if i + n <= self.slots:
-            return bytes(self._sq[i:i + n]) == want  # sync: stamps after the data
-        a = self.slots - i
-        return bytes(self._sq[i:]) + bytes(self._sq[:n - a]) == want
+            return bytes(self._sq[i:i + n])
+        return bytes(self._sq[i:]) + bytes(self._sq[:n - (self.slots - i)])
+
+    def holds(self, first: int, n: int) -> bool:
+        """Whether the slots of records first .. first + n - 1 hold exactly those."""
+        return self.stamps(first, n) == np.arange(first, first + n, dtype=np.int64).tobytes()
 
     def spans(self, first: int, n: int) -> list[tuple[int, int, int]]:
         """Sequence numbers first .. first + n - 1 as (slot_from, slot_to, offset) runs."""
@@ -308,8 +313,7 @@ class RingReader:
             self._slots = ring.slots_view()
         if i + n <= ring.slots:
             return self._slots[i:i + n]
-        tail = self._slots[i:].tobytes() + self._slots[:n - (ring.slots - i)].tobytes()
-        return np.frombuffer(bytearray(tail), ring.dtype)  # (np.concatenate of records is slow)
+        return join([self._slots[i:], self._slots[:n - (ring.slots - i)]])
 
     def read(self, max_records: int | None = None) -> np.ndarray:
         ring = self.ring
@@ -339,11 +343,9 @@ class RingReader:
         i = first % ring.slots
         if i + n <= ring.slots:  # one run of slots
             data = bytearray(rb[i * isz:(i + n) * isz])  # copy the records first,
-            stamps = bytes(sq[i:i + n])  # sync: then the stamps
-        else:  # the run wraps round the ring's end
-            a = ring.slots - i
-            data = bytearray(rb[i * isz:]) + rb[:(n - a) * isz]  # copy the records first,
-            stamps = bytes(sq[i:]) + bytes(sq[:n - a])  # sync: then the stamps
+        else:  # the run wraps round the ring's end: copy the records first, too
+            data = bytearray(rb[i * isz:]) + rb[:(n - (ring.slots - i)) * isz]
+        stamps = ring.stamps(first, n)  # sync: then the stamps
         self.next += n
         out = np.frombuffer(data, ring.dtype)
         # a stamp that is not the sequence wanted: the slot was rewritten while (or
