@@ -36,12 +36,25 @@ def layout(ch: Channel) -> Layout | None:
     """The protobuf message of a batched channel, or None if the channel stays JSON."""
     if not ch.batched or ch.more is not None or "string" in ch.fields.values():
         return None
-    number = "float" if ch.single else "double"
-    fields = tuple((name, i + 1, "sfixed64" if kind == "integer" else number,
-                    _WIRE["sfixed64" if kind == "integer" else number])
-                   for i, (name, kind) in enumerate(ch.fields.items()))
+    fields = []
+    for i, (name, kind) in enumerate(ch.fields.items()):
+        k = _wire_kind(ch, name, kind)
+        fields.append((name, i + 1, k, _WIRE[k]))
     words = ch.topic.strip("/").replace("/", "_").split("_")
-    return Layout(f"{PACKAGE}.{''.join(w.capitalize() for w in words)}", fields)
+    return Layout(f"{PACKAGE}.{''.join(w.capitalize() for w in words)}", tuple(fields))
+
+
+def _wire_kind(ch: Channel, name: str, kind: str) -> str:
+    """A field's protobuf type: integers sfixed64; numbers float where the channel's rows
+    hold them as float32 (the plant's truth), double otherwise."""
+    if kind == "integer":
+        return "sfixed64"
+    row_field = (ch.columns or {}).get(name, (name, None))[0]
+    rows = ch.rows
+    if rows is not None and row_field in rows.names and \
+            rows.fields[row_field][0].base == np.float32:
+        return "float"
+    return "double"
 
 
 def schema(lay: Layout) -> bytes:

@@ -34,7 +34,6 @@ class Channel:
     columns: dict[str, tuple[str, int | None]] | None = None
     convert: Callable[[np.ndarray], dict] | None = None  # batched: rows -> message, if not
     more: str | None = None  # the kind of further fields a run may add (None: no others)
-    single: bool = False  # batched: its numbers are float32 (the plant's 10 kHz truth)
 
     def schema(self) -> dict:
         def prop(kind: str) -> dict:
@@ -62,7 +61,7 @@ _I, _N, _S = "integer", "number", "string"
 
 PLANT_TRUTH = Channel("/plant/truth", "True plant state at every integration step", {
     "t_ns": _I, "q1": _N, "q2": _N, "qd1": _N, "qd2": _N, "f_n": _N, "f_t": _N, "pen": _N,
-}, batched=True, rows=TRUTH, single=True)
+}, batched=True, rows=TRUTH)
 PLANT_EVENTS = Channel("/plant/events", "True contact events: touch (penetration > 0) and "
                        "loss (tip left by more than the loss gap)",
                        {"t_ns": _I, "kind": _S}, batched=False)
