@@ -12,13 +12,21 @@ ring."""
 
 from __future__ import annotations
 
+import struct
+
 import numpy as np
 
 from plant.stage import PlantStage
 from shared.dpram import RingReader
 from shared.inject import Injector, flood
 from shared.process import Peer, RunSpec
-from shared.records import to_ns
+from shared.records import TORQUE, to_ns
+
+# A torque command's fields (shared.records.TORQUE), unpacked straight from its bytes: the
+# one-record hand-off makes no array (numpy's machinery, run cold each tick, cost more
+# than the copy)
+_TORQUE = struct.Struct("<qq2d")
+assert _TORQUE.size == TORQUE.itemsize
 
 
 def main(spec: RunSpec) -> None:
@@ -71,17 +79,22 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines) -> N
     out.resolver(resolver)
     peer.publish(1, "servo_dsp", "force_dsp")  # resolver row 0 and the lines at t = 0
     T = to_ns(spec.cfg["servo"]["period_s"])
+    cmd = memoryview(bytearray(_TORQUE.size))  # each tick's command, copied in
     for k in range(spec.n_ticks):
         # the torque of tick k; the servo is computing once the host is final to t_k
         peer.wait("servo_dsp", k, lambda k=k: peer.watermark("host") >= k)
-        cmd = torque.read()
+        whole = torque.read_one(cmd)
         if torque.lost:
             raise RuntimeError(f"plant: lost {torque.lost} torque commands by tick {k} "
                                "(ring overrun)")
-        if cmd.size != 1 or int(cmd["k"][0]) != k:
-            raise RuntimeError(f"plant: expected the torque of tick {k}, got {cmd['k']}")
+        if not whole:
+            raise RuntimeError(f"plant: expected the torque of tick {k} alone, found "
+                               f"{torque.new()} new commands")
+        k_cmd, _, tau1, tau2 = _TORQUE.unpack_from(cmd)
+        if k_cmd != k:
+            raise RuntimeError(f"plant: expected the torque of tick {k}, got tick {k_cmd}")
         out.fire((k + 1) * T)
-        resolver, rows = stage.step(k, cmd["tau"][0].copy())
+        resolver, rows = stage.step(k, np.array((tau1, tau2)))
         out.analog_rows(rows)
         out.resolver(resolver)
         peer.publish(k + 2, "force_dsp", "host")

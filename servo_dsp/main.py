@@ -86,16 +86,18 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injecto
     estop = servo.estop
     T = stage.period_ns
     now[0] = lambda: stage.core.period_ns * peer.watermark("servo_dsp")  # lock-step time
+    row = np.zeros(1, motor.resolver.dtype)  # each tick's reading, copied in
+    row_bytes, row_k = memoryview(row).cast("B"), memoryview(row["k"])
     for k in range(spec.n_ticks):
         peer.wait("plant", k)  # the resolver reading of tick k (published before the host's)
         # the field writes landed by t_k; the host is computing once the DSP is at t_k
         peer.wait("host", k - 1, lambda k=k: peer.watermark("force_dsp") >= k)
-        row = resolver.read()
+        whole = resolver.read_one(row_bytes)  # into row: one reading, no array made
         writes = field.read()
         if resolver.lost or field.lost:
             raise RuntimeError(f"servo_dsp: lost {resolver.lost} resolver readings and "
                                f"{field.lost} force-field writes by tick {k} (ring overrun)")
-        if row.size != 1 or int(row["k"][0]) != k:
+        if not whole or row_k[0] != k:
             raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
         actions = injector.fire(k * T)
         _inject(actions, stage)

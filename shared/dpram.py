@@ -315,6 +315,36 @@ class RingReader:
             return self._slots[i:i + n]
         return join([self._slots[i:], self._slots[:n - (ring.slots - i)]])
 
+    def read_one(self, into: memoryview) -> bool:
+        """The lock-step hand-off of exactly one record (a tick's torque, a resolver
+        reading): its bytes into the caller's buffer (the ring's itemsize), with no
+        array made. True if the one record that follows was there and whole. False if
+        none or several were new (the caller's protocol is broken; new() says by how
+        much), or the slot was rewritten meanwhile; lost records count as read() counts
+        them."""
+        ring = self.ring
+        head = ring._hq[0]  # noqa: SLF001  sync: records below head are whole
+        first = self.next
+        if head - first != 1:
+            if head - first > ring.slots:  # lapped: these are gone
+                self.lost += head - ring.slots - first
+                self.next = head - ring.slots
+            return False
+        i = first % ring.slots
+        isz = ring._isz  # noqa: SLF001
+        into[:] = ring._rb[i * isz:(i + 1) * isz]  # noqa: SLF001  copy the record first,
+        ok = ring._sq[i] == first  # noqa: SLF001  sync: then its stamp
+        self.next = head
+        if ok:
+            self.read_count += 1
+            return True
+        self.lost += 1
+        return False
+
+    def new(self) -> int:
+        """How many records are there to read."""
+        return self.ring.written - self.next
+
     def read(self, max_records: int | None = None) -> np.ndarray:
         ring = self.ring
         head = ring._hq[0]  # noqa: SLF001  sync: records below head are whole (or being overwritten)

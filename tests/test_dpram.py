@@ -354,3 +354,23 @@ def test_an_in_place_read_gives_the_records_a_copying_read_would(segment):
     ring.write(np.zeros(20, REC))  # more than the ring holds: lost, counted as read() does
     assert in_place.read_in_place().size == copying.read().size == 8
     assert in_place.lost == copying.lost == 12
+
+
+def test_a_one_record_read_gives_each_record_whole_or_says_why_not(segment):
+    ring = Ring(segment.buf, 0, REC, 8)
+    reader, buf = RingReader(ring), memoryview(bytearray(REC.itemsize))
+    assert not reader.read_one(buf) and reader.new() == 0  # nothing yet
+    rec = np.zeros(1, REC)
+    for i in range(20):  # round the ring: every record, in order, into the caller's buffer
+        rec["a"], rec["c"] = i, i / 3
+        ring.write(rec)
+        assert reader.read_one(buf)
+        assert np.frombuffer(buf, REC)[0] == rec[0]
+    ring.write(np.zeros(2, REC))  # two where one was due: refused, nothing consumed
+    assert not reader.read_one(buf) and reader.new() == 2 and reader.lost == 0
+    ring.write(np.zeros(10, REC))  # 12 new in an 8-slot ring: 4 lost, as read() counts
+    assert not reader.read_one(buf) and reader.lost == 4 and reader.new() == 8
+    assert reader.read().size == 8
+    ring.write(rec)
+    ring._sq[(ring.written - 1) % ring.slots] = -1  # noqa: SLF001  caught mid-rewrite
+    assert not reader.read_one(buf) and reader.lost == 5 and reader.read_count == 28
