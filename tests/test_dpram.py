@@ -76,33 +76,44 @@ def test_register_read_of_a_writer_that_died_mid_write_times_out(segment):
         reg.read(timeout_s=0.05)
 
 
-def _ring_writer(name: str, slots: int, n: int, pause_every: int) -> None:
+def _ring_writer(name: str, slots: int, n: int, pause_every: int,
+                 read_to: int | None = None) -> None:
+    """n records in batches of 10; with read_to (the offset of a register where the reader
+    says how far it has read) it never laps the reader, however long that is descheduled."""
     seg = Segment.attach(name)
     ring = Ring(seg.buf, 0, REC, slots)
+    reader_at = Register(seg.buf, read_to, np.int64) if read_to is not None else None
     batch = np.zeros(10, REC)
     for start in range(0, n, 10):
+        if reader_at is not None:
+            assert wait_until(lambda s=start: s + 10 - reader_at.get() <= slots, 10)
         batch["a"] = np.arange(start, start + 10)
         ring.write(batch)
         if pause_every and start % pause_every == 0:
             time.sleep(0.0005)
     del ring, batch
+    reader_at = None  # its views of the segment, before the close
     seg.close()
 
 
 def test_ring_delivers_every_record_in_order_across_processes(segment):
     ring = Ring(segment.buf, 0, REC, 8192)
     reader = RingReader(ring)
-    p = CTX.Process(target=_ring_writer, args=(segment.name, 8192, 50_000, 1000))
+    read_to = Ring.size(REC, 8192)  # the reader's position, so the writer never laps it
+    reader_at = Register(segment.buf, read_to, np.int64)
+    p = CTX.Process(target=_ring_writer, args=(segment.name, 8192, 50_000, 1000, read_to))
     p.start()
     got = []
-    while p.is_alive():  # a reader that keeps up
+    while p.is_alive():  # across the wrap, six times round
         got.append(reader.read())
+        reader_at.put(reader.next)
         wait_until(lambda: ring.written > reader.next or not p.is_alive(), 5)
     _join(p)
     got.append(reader.read())
     values = np.concatenate(got)["a"]
     np.testing.assert_array_equal(values, np.arange(50_000))
     assert reader.lost == 0
+    del reader_at
 
 
 def test_slow_reader_is_told_exactly_how_many_records_it_lost(segment):
