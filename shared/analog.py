@@ -119,8 +119,11 @@ class BoardLines(AnalogLines):
         self.board = ring
         slots = ring.slots_view()
         self.ring = slots["v"]  # (slots, 7), the slots' voltages in place
-        self._steps = slots["step"]
+        # each slot's step as a Python int, read through a memoryview (numpy's scalar
+        # indexing touches far more code, and this runs with cold caches every tick)
+        self._steps = memoryview(slots["step"])
         self.pos = np.array([0, 0], np.int64)  # first step, step after the newest
+        self._seen = 0  # pos[1] as a Python int
         self.lost = 0
 
     def catch_up(self) -> int:
@@ -128,17 +131,17 @@ class BoardLines(AnalogLines):
         ring overrun, or rows that are not the steps that follow)."""
         board = self.board
         head = board.written  # sync: rows below head are whole
-        seen = int(self.pos[1])
+        seen = self._seen
         n = head - seen
         if n <= 0:
             return 0
         if n > board.slots:  # overrun: the oldest of them are gone, as a copying reader
             lost = n - board.slots  # would count
-        elif (not board.holds(seen, n) or int(self._steps[seen % board.slots]) != seen
-              or int(self._steps[(head - 1) % board.slots]) != head - 1):
+        elif (not board.holds(seen, n) or self._steps[seen % board.slots] != seen
+              or self._steps[(head - 1) % board.slots] != head - 1):
             lost = n  # not the steps that follow (rewritten, or not one row a step)
         else:
-            self.pos[1] = head
+            self.pos[1] = self._seen = head
             return 0
         self.lost += lost
         return lost

@@ -232,6 +232,10 @@ class Ring:
 
     def holds(self, first: int, n: int) -> bool:
         """Whether the slots of records first .. first + n - 1 hold exactly those."""
+        i = first % self.slots
+        if i + n <= self.slots:  # one run of slots: compared as Python ints, which touches
+            # less code than numpy would (a lock-step reader runs this with cold caches)
+            return self._sq[i:i + n].tolist() == [*range(first, first + n)]
         return self.stamps(first, n) == np.arange(first, first + n, dtype=np.int64).tobytes()
 
     def spans(self, first: int, n: int) -> list[tuple[int, int, int]]:
