@@ -10,6 +10,7 @@ deadlines when it finishes."""
 
 from __future__ import annotations
 
+import gc
 import multiprocessing as mp
 import os
 import secrets
@@ -90,9 +91,19 @@ def run_processes(cfg: dict, out_dir: Path | None,
         from host.inline import InlineRig
 
         InlineRig(cfg).prime()
-        for name, (fn, args) in targets.items():
-            procs[name] = _CTX.Process(target=fn, args=args, name=name, daemon=True)
-            procs[name].start()
+        # Fork with every object the processes inherit frozen: the cyclic collector in a
+        # child then never walks them, and its writes to their headers no longer copy
+        # every page of the launcher's heap into each child (366 -> 233 MiB of PSS for
+        # the default run). Unfrozen here once they are started: a launcher that runs
+        # many rigs (the benches) still collects its cycles.
+        gc.collect()
+        gc.freeze()
+        try:
+            for name, (fn, args) in targets.items():
+                procs[name] = _CTX.Process(target=fn, args=args, name=name, daemon=True)
+                procs[name].start()
+        finally:
+            gc.unfreeze()
         sigint.install()
         tel = boards["telemetry"]
         clock = boards["clock"]
