@@ -10,6 +10,7 @@ deadlines when it finishes."""
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import multiprocessing as mp
 import os
@@ -403,6 +404,16 @@ class _Watchdog:
         now = time.monotonic()
         self.seen = {p: (-1, now) for p in procs}
 
+    def _last_word(self, p: str) -> str:
+        """": why", from the error a dead processor sent before it exited. It may have
+        sent it after the recording loop's last look (it sends, then exits): look again,
+        its mailbox is still there."""
+        if p not in self.log.errors:
+            with contextlib.suppress(Exception):
+                self.log.pump()
+        why = self.log.errors.get(p)
+        return f": {why}" if why else ""
+
     def restart(self, at: float) -> None:
         """Count every processor's silence from `at` (time.monotonic), the start instant."""
         self.seen = {p: (beat, at) for p, (beat, _) in self.seen.items()}
@@ -412,15 +423,13 @@ class _Watchdog:
         faulted = int(self.clock.faulted.read()[0])  # the death watch saw one die first
         if faulted and self.procs[PROCESSORS[faulted - 1]].exitcode not in (None, 0):
             p = PROCESSORS[faulted - 1]
-            why = self.log.errors.get(p)
             raise RigFaultError(p, f"{p} exited with status {self.procs[p].exitcode} during "
-                                "the run" + (f": {why}" if why else ""))
+                                "the run" + self._last_word(p))
         for p, proc in self.procs.items():
             # exit 3 is an orderly stop on the abort: a consequence, never the cause
             if p not in done and proc.exitcode not in (None, 0, 3):
-                why = self.log.errors.get(p)
                 raise RigFaultError(p, f"{p} exited with status {proc.exitcode} during the run"
-                                    + (f": {why}" if why else ""))
+                                    + self._last_word(p))
         silent = int(self.clock.silent_dsp.read()[0])
         if silent:
             p = PROCESSORS[silent - 1]
