@@ -154,6 +154,12 @@ def run_processes(cfg: dict, out_dir: Path | None,
                 if not got:
                     wait_until(lambda: False, 0.002, bell=bells["recorder"])
             raise
+        # every processor has said done: nothing more comes, so the log is finished here,
+        # which ends the run's wall time (as inline: first tick to finished log; the PSS
+        # read and the processors' exit below are the launcher's report and tear-down)
+        if rec is not None:
+            rec.close()
+        wall = time.perf_counter() - t_run
         pss = _rig_pss(procs)  # every processor has finished and waits for its release
         clock.release.write(np.int64(1))  # sync: they exit on it
         for p in PROCESSORS:
@@ -193,7 +199,6 @@ def run_processes(cfg: dict, out_dir: Path | None,
             b.unlink()
         if rec is not None:
             rec.close()
-    wall = time.perf_counter() - wall0 - startup
     last = log.done
     timing = {p: m["timing"] for p, m in last.items() if m.get("timing")}
     counters: dict[str, int] = {}
@@ -260,7 +265,7 @@ class _Log:
 
     def write(self, topic: str, t_ns: int, msg: dict) -> None:
         self.messages.setdefault(topic, []).append((t_ns, msg))
-        if self.rec is not None:
+        if self.rec is not None and not self.rec.closed:  # closed: a fault after the end
             self.rec.write(topic, t_ns, msg)
 
     def pump(self) -> bool:
