@@ -125,12 +125,15 @@ class Plant:
         return self.state[2:].copy()
 
     def advance(self, tau: np.ndarray, n_steps: int, tau_next: np.ndarray | None = None,
-                n_first: int | None = None) -> np.ndarray:
+                n_first: int | None = None, lines: np.ndarray | None = None) -> np.ndarray:
         """Integrate n_steps under the held torque command tau (or tau for the first
         n_first steps and tau_next after); returns the step records (columns in
-        plant.dynamics) and feeds them to the sensor and the contact monitor."""
+        plant.dynamics) and feeds them to the sensor and the contact monitor. The analog
+        lines go into `lines` (n_steps ANALOG rows: the board's slots, filled in place)
+        or a new array; either is last_lines."""
         out = np.empty((n_steps, RECORD_WIDTH))
-        lines = np.empty(n_steps, ANALOG)
+        if lines is None:
+            lines = np.empty(n_steps, ANALOG)
         truth = np.empty(n_steps, TRUTH)
         if self._touches.size < n_steps:
             self._touches, self._losses = np.empty(n_steps), np.empty(n_steps)

@@ -17,7 +17,7 @@ import struct
 import numpy as np
 
 from plant.stage import PlantStage
-from shared.dpram import RingReader
+from shared.dpram import Reservation, RingReader
 from shared.inject import Injector, flood
 from shared.process import Peer, RunSpec
 from shared.records import TORQUE, to_ns
@@ -60,12 +60,22 @@ class _Lines:
             self.pending = tuple(a for a in self.pending if a != "nan")
         self.motor.resolver.write(row)
 
-    def analog_rows(self, rows: np.ndarray) -> None:
+    def reserve(self, n: int) -> Reservation | None:
+        """The analog board's next n slots, for the integration to fill in place (None at
+        the ring's wrap: the rows are then written as a copy)."""
+        return self.analog.lines.reserve(n)
+
+    def analog_rows(self, rows: np.ndarray, reserved: Reservation | None = None) -> None:
+        """Publish rows: the reserved slots they were integrated into, or a copy."""
         if "overrange" in self.pending:
-            rows = rows.copy()
+            if reserved is None:
+                rows = rows.copy()
             rows["v"][:, :6] = self.overrange_v
             self.pending = tuple(a for a in self.pending if a != "overrange")
-        self.analog.lines.write(rows)
+        if reserved is not None:
+            reserved.commit()
+        else:
+            self.analog.lines.write(rows)
         if "flood" in self.pending and rows.size:
             flood(self.analog.lines, rows)
             self.pending = tuple(a for a in self.pending if a != "flood")
@@ -94,8 +104,10 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines) -> N
         if k_cmd != k:
             raise RuntimeError(f"plant: expected the torque of tick {k}, got tick {k_cmd}")
         out.fire((k + 1) * T)
-        resolver, rows = stage.step(k, np.array((tau1, tau2)))
-        out.analog_rows(rows)
+        slots = out.reserve(stage.steps)  # the lines go straight into the board's slots
+        resolver, rows = stage.step(k, np.array((tau1, tau2)),
+                                    None if slots is None else slots.rows)
+        out.analog_rows(rows, slots)
         out.resolver(resolver)
         peer.publish(k + 2, "force_dsp", "host")
         peer.beat()

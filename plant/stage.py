@@ -45,10 +45,12 @@ class PlantStage:
         """(resolver at tick 0, analog lines at t = 0)."""
         return self.resolver(0), self.analog()
 
-    def step(self, k: int, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Integrate [t_k, t_k+1) under tau_k-1 then tau_k: (resolver at k+1, analog rows)."""
+    def step(self, k: int, tau: np.ndarray, lines: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """Integrate [t_k, t_k+1) under tau_k-1 then tau_k: (resolver at k+1, analog rows).
+        lines: where the analog rows go (the board's slots, `steps` of them), if not new."""
         p = self.plant
-        p.advance(self.tau_prev, self.steps, tau, self.before)
+        p.advance(self.tau_prev, self.steps, tau, self.before, lines)
         self.tau_prev = tau
         self._telemetry(k * self.tick_ns)
         return self.resolver(k + 1), self.analog()

@@ -204,6 +204,7 @@ class Ring:
         self._sq = _words(buf, base, 8 * slots, _I64)
         self._rb = _words(buf, base + _align(8 * slots), isz * slots)  # the records' bytes
         self._rewriting = memoryview(np.full(slots, -1, np.int64))
+        self._view: np.ndarray | None = None  # the slots in place, for reserve()
         self.empty = np.empty(0, self.dtype)  # what a reader gets when nothing is new
 
     @staticmethod
@@ -244,6 +245,19 @@ class Ring:
         a = min(n, self.slots - i)
         return [(i, i + a, 0)] if a == n else [(i, i + a, 0), (0, n - a, a)]
 
+    def reserve(self, n: int) -> Reservation | None:
+        """The next n slots to fill in place, as a view of the ring's records, marked as
+        being rewritten; publish them with commit() before anything else is written.
+        None where they would wrap round the ring's end (write a copy instead)."""
+        first = self._hq[0]
+        i = first % self.slots
+        if n <= 0 or i + n > self.slots:
+            return None
+        self._sq[i:i + n] = self._rewriting[:n]  # sync: these slots are being rewritten
+        if self._view is None:
+            self._view = self.slots_view()
+        return Reservation(self, first, self._view[i:i + n])
+
     def write(self, records: np.ndarray) -> None:
         """Append records (any number; a batch larger than the ring keeps its tail)."""
         recs = records if records.ndim == 1 else records.reshape(-1)
@@ -275,6 +289,23 @@ class Ring:
                 rb[s0 * isz:s1 * isz] = src[r0 * isz:(r0 + s1 - s0) * isz]
                 sq[s0:s1] = stamps[r0:r0 + s1 - s0]  # sync: now they hold their records
         self._hq[0] = head + n  # sync: publish after the slots are whole
+
+
+class Reservation:
+    """The next slots of a ring, filled in place by the producer (Ring.reserve), then
+    published (commit): the same protocol as Ring.write without the copy."""
+
+    __slots__ = ("ring", "first", "rows")
+
+    def __init__(self, ring: Ring, first: int, rows: np.ndarray) -> None:
+        self.ring, self.first, self.rows = ring, first, rows
+
+    def commit(self) -> None:
+        """Publish the slots: their stamps, then the head."""
+        ring, n, i = self.ring, self.rows.shape[0], self.first % self.ring.slots
+        ring._sq[i:i + n] = memoryview(np.arange(self.first, self.first + n,  # noqa: SLF001
+                                                 dtype=np.int64))  # sync: they hold them
+        ring._hq[0] = self.first + n  # noqa: SLF001  sync: publish after the slots are whole
 
 
 class RingReader:

@@ -385,3 +385,24 @@ def test_a_one_record_read_gives_each_record_whole_or_says_why_not(segment):
     ring.write(rec)
     ring._sq[(ring.written - 1) % ring.slots] = -1  # noqa: SLF001  caught mid-rewrite
     assert not reader.read_one(buf) and reader.lost == 5 and reader.read_count == 28
+
+
+def test_slots_filled_in_place_read_as_a_written_copy_and_not_before_their_commit(segment):
+    ring = Ring(segment.buf, 0, REC, 8)
+    reader, copying = RingReader(ring), RingReader(ring)
+    for start in range(0, 30, 3):  # round the 8-slot ring: a reservation, or None at the wrap
+        batch = np.zeros(3, REC)
+        batch["a"] = np.arange(start, start + 3)
+        slots = ring.reserve(3)
+        if slots is None:
+            assert ring.written % ring.slots + 3 > ring.slots  # only where it would wrap
+            ring.write(batch)
+        else:
+            slots.rows[:] = batch  # the producer fills them in place
+            assert reader.read().size == 0  # nothing new before the commit,
+            assert not ring.holds(start, 3)  # and the slots say they are being rewritten
+            slots.commit()
+        np.testing.assert_array_equal(reader.read(), batch)
+    assert reader.lost == 0 and reader.read_count == 30
+    # a reader that fell behind finds the newest 8 whole (in place or copied alike)
+    assert copying.read()["a"].tolist() == list(range(22, 30)) and copying.lost == 22
