@@ -88,12 +88,18 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injecto
     now[0] = lambda: stage.core.period_ns * peer.watermark("servo_dsp")  # lock-step time
     row = np.zeros(1, motor.resolver.dtype)  # each tick's reading, copied in
     row_bytes, row_k = memoryview(row).cast("B"), memoryview(row["k"])
+    # two buffers for the field register: the stage keeps the last write it was given
+    # (the register's value until a newer one lands), the next write goes into the other
+    fields = [np.zeros(1, servo.field.dtype) for _ in range(2)]
+    field_bytes = [memoryview(f).cast("B") for f in fields]
+    spare = 0
     for k in range(spec.n_ticks):
         peer.wait("plant", k)  # the resolver reading of tick k (published before the host's)
         # the field writes landed by t_k; the host is computing once the DSP is at t_k
         peer.wait("host", k - 1, lambda k=k: peer.watermark("force_dsp") >= k)
         whole = resolver.read_one(row_bytes)  # into row: one reading, no array made
-        writes = field.read()
+        # the newest field write, if any, into the buffer the stage does not hold
+        new_field = field.read_one(field_bytes[spare])
         if resolver.lost or field.lost:
             raise RuntimeError(f"servo_dsp: lost {resolver.lost} resolver readings and "
                                f"{field.lost} force-field writes by tick {k} (ring overrun)")
@@ -101,8 +107,10 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injecto
             raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
         actions = injector.fire(k * T)
         _inject(actions, stage)
-        torque = stage.step(k, row, writes[-1:] if writes.size else None,
+        torque = stage.step(k, row, fields[spare] if new_field else None,
                             estop=bool(estop.get()))
+        if new_field:
+            spare ^= 1  # the stage holds that one now
         motor.torque.write(torque)
         if "flood" in actions:
             flood(motor.torque, torque)

@@ -356,9 +356,11 @@ class RingReader:
         array made. True if the one record that follows was there and whole. False if
         none or several were new (the caller's protocol is broken; new() says by how
         much), or the slot was rewritten meanwhile; lost records count as read() counts
-        them."""
+        them. A latest-only reader takes the newest record if any is new."""
         ring = self.ring
         head = ring._hq[0]  # noqa: SLF001  sync: records below head are whole
+        if self.latest_only and head > self.next:  # a register: the newest, if any is new
+            self.next = head - 1
         first = self.next
         if head - first != 1:
             if head - first > ring.slots:  # lapped: these are gone

@@ -146,6 +146,20 @@ def test_latest_only_reader_skips_to_the_newest(segment):
     assert r.read()["a"].tolist() == [19]
 
 
+def test_a_latest_only_one_record_read_takes_the_newest_into_the_buffer(segment):
+    ring = Ring(segment.buf, 0, REC, 64)
+    batch = np.zeros(10, REC)
+    batch["a"] = np.arange(10)
+    ring.write(batch)
+    r, buf = RingReader(ring, latest_only=True), memoryview(bytearray(REC.itemsize))
+    assert r.read_one(buf) and np.frombuffer(buf, REC)["a"].tolist() == [9]
+    assert not r.read_one(buf) and np.frombuffer(buf, REC)["a"].tolist() == [9]  # untouched
+    batch["a"] += 10
+    ring.write(batch)
+    assert r.read_one(buf) and np.frombuffer(buf, REC)["a"].tolist() == [19]
+    assert r.lost == 0
+
+
 def _mail_writer(name: str, n: int) -> None:
     seg = Segment.attach(name)
     box = Mailbox(seg.buf, 0, 4096)
