@@ -111,16 +111,16 @@ def test_a_hung_processor_is_named_by_the_watchdog_and_nothing_leaks(tmp_path):
     before = _rig_segments()
     stopped: list[int] = []
 
-    def stop_plant(k: int, n: int) -> None:
-        if k > 200 and not stopped:
-            for p in mp.active_children():
-                if p.name == "plant":
-                    os.kill(p.pid, signal.SIGSTOP)
-                    stopped.append(p.pid)
+    def plant_pid(k: int, n: int) -> None:
+        # the recording loop's first look (under the virtual clock its later looks wait for
+        # the chain to pause, so the stop itself is the plant's own, at a rig time)
+        if not stopped:
+            stopped.extend(p.pid for p in mp.active_children() if p.name == "plant")
 
-    cfg = load_config([CONFIG_DIR / "modes" / "mode5.toml"], ["run.watchdog_s=1.5"])
+    cfg = load_config([CONFIG_DIR / "modes" / "mode5.toml"],
+                      ["run.watchdog_s=1.5", 'inject.events=["plant:stop@0.8"]'])
     with pytest.raises(RigFaultError, match="plant stopped answering"):
-        run_processes(cfg, tmp_path, progress=stop_plant)
+        run_processes(cfg, tmp_path, progress=plant_pid)
     assert stopped
     assert _rig_segments() == before
     assert pss_mib(stopped[0]) is None  # the launcher ended it
