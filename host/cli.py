@@ -625,6 +625,9 @@ _COMMANDS["sweep"] = _cmd_sweep
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rig` console script."""
+    from shared.jitcache import drop_stale
+
+    drop_stale()  # compiled kernels of sources edited since: gone before any is loaded
     try:
         args = build_parser().parse_args(argv)
         return _COMMANDS[args.command](args)

@@ -9,6 +9,12 @@ import sys
 import pytest
 
 from shared.config import load_config
+from shared.jitcache import drop_stale
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    # kernels compiled from sources edited since would run their old code (shared/jitcache.py)
+    drop_stale()
 
 
 @pytest.fixture
