@@ -335,12 +335,14 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
               if r["noise_30_40Hz_N"] is not None}
         big = max(fd, key=fd.get) if fd else None
         quiet = min(nz, key=nz.get) if nz else None
-        out.append(f"largest filter delay: mode {big} ({fd[big] * 1e3:.2f} ms); mode 3 "
+        # with modes left out, say which were compared: "as the thesis" of two is not of five
+        among = f" among modes {', '.join(map(str, sorted(default)))} only" if missing else ""
+        out.append(f"largest filter delay{among}: mode {big} ({fd[big] * 1e3:.2f} ms); mode 3 "
                    f"{fd.get(3, float('nan')) * 1e3:.2f} ms"
                    f" ({'as the thesis' if big == 3 else 'NOT mode 3'})")
         same = "as the thesis" if quiet == 3 else "NOT mode 3"
-        out.append(f"smallest 30-40 Hz content: mode {quiet} ({nz[quiet]:.4f} N); mode 3 "
-                   f"{nz.get(3, float('nan')):.4f} N ({same})")
+        out.append(f"smallest 30-40 Hz content{among}: mode {quiet} ({nz[quiet]:.4f} N); "
+                   f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})")
     m4, m5 = default.get(4), default.get(5)
     if m4 and m5 and m4["switching_delays_s"] and m5["switching_delays_s"]:
         out.append("mode 5 vs mode 4 on the same contacts: "

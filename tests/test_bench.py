@@ -151,4 +151,5 @@ def test_findings_compare_modes_at_their_own_rates_and_pair_contacts():
              _row(5, 250.0), _row(5, 1000.0)]
     f = bench.mode_findings(swept)
     assert f[0].startswith("modes 4, 5 did not run at their own rate")
+    assert any(x.startswith("smallest 30-40 Hz content among modes 1, 3 only: mode") for x in f)
     assert any(x.startswith("mode 4 by force rate: 250 Hz") for x in f)
