@@ -361,14 +361,21 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
         if len(rs) > 1:
             desc = ", ".join(f"{r['force_rate_hz']:.0f} Hz: rise {r['force_rise_time_s'] * 1e3:.1f}"
                              f" ms / peak {r['peak_normal_force_N']:.1f} N / switch "
-                             f"{r['switching_delay_s']['p50'] * 1e3:.2f} ms" for r in rs)
+                             f"{r['switching_delay_s']['p50'] * 1e3:.2f} ms / 30-40 Hz "
+                             f"{_n(r['noise_30_40Hz_N'])} N" for r in rs)
             sw = [r["switching_delay_s"]["p50"] for r in rs]
             rise = [r["force_rise_time_s"] for r in rs]
             falls = all(b <= a for a, b in zip(sw, sw[1:], strict=False))
             rise_falls = all(b <= a for a, b in zip(rise, rise[1:], strict=False))
+            # the thesis: more high-frequency content at higher rates
+            nz = [r["noise_30_40Hz_N"] for r in rs]
+            more = None if None in nz else all(b > a for a, b in zip(nz, nz[1:], strict=False))
+            noise = ("" if more is None else "; its 30-40 Hz content "
+                     + ("grows" if more else "does NOT always grow") + " with the rate")
             out.append(f"mode {m} by force rate: {desc}; a higher rate "
                        f"{'shortens' if falls else 'does NOT always shorten'} the switch and "
-                       f"{'shortens' if rise_falls else 'does NOT always shorten'} the rise")
+                       f"{'shortens' if rise_falls else 'does NOT always shorten'} the rise"
+                       + noise)
     return out
 
 
@@ -385,6 +392,10 @@ def _paired(what: str, a: Sequence[float | None], b: Sequence[float | None], sca
     return (f"{what} {better} in {lo}, equal in {eq}, {'longer' if unit == 'ms' else 'higher'} "
             f"in {len(pairs) - lo - eq} of {len(pairs)}; mean {np.mean(x) * scale:.2f} vs "
             f"{np.mean(y) * scale:.2f} {unit} ({verdict})")
+
+
+def _n(x: float | None) -> str:
+    return "-" if x is None else f"{x:.4f}"
 
 
 def _ms(x: float | None) -> str:

@@ -148,8 +148,11 @@ def test_findings_compare_modes_at_their_own_rates_and_pair_contacts():
     assert "shorter in 1, equal in 1, longer in 0 of 2" in paired
     # a sweep without a mode's own rate leaves it out of the comparisons between modes
     swept = [_row(1, 250.0), _row(3, 2000.0), _row(4, 250.0), _row(4, 1000.0),
-             _row(5, 250.0), _row(5, 1000.0)]
+             _row(5, 250.0), _row(5, 1000.0, noise_30_40Hz_N=0.03)]
     f = bench.mode_findings(swept)
     assert f[0].startswith("modes 4, 5 did not run at their own rate")
     assert any(x.startswith("smallest 30-40 Hz content among modes 1, 3 only: mode") for x in f)
     assert any(x.startswith("mode 4 by force rate: 250 Hz") for x in f)
+    by_rate = next(x for x in f if x.startswith("mode 5 by force rate"))
+    assert "30-40 Hz 0.0200 N" in by_rate and "its 30-40 Hz content grows" in by_rate
+    assert "content does NOT always grow" in next(x for x in f if x.startswith("mode 4 by"))
