@@ -322,6 +322,12 @@ class RingReader:
         self.read_count = 0  # records returned
         self._slots: np.ndarray | None = None  # the ring's slots in place (read_in_place)
 
+    def _skip_lapped(self, head: int) -> None:
+        """The writer lapped me: the records older than the ring's window are gone
+        (counted lost); read on from the oldest it still holds."""
+        self.lost += head - self.ring.slots - self.next
+        self.next = head - self.ring.slots
+
     def read_in_place(self) -> np.ndarray:
         """read() for a lock-step consumer: the new records as a view of the ring's slots
         (a copy only where they wrap round its end), not copied out. Safe only while
@@ -331,9 +337,8 @@ class RingReader:
         (a flood) count the batch lost."""
         ring = self.ring
         head = ring.written  # sync: records below head are whole
-        if head - self.next > ring.slots:  # lapped: these are gone
-            self.lost += head - ring.slots - self.next
-            self.next = head - ring.slots
+        if head - self.next > ring.slots:
+            self._skip_lapped(head)
         n = head - self.next
         if n <= 0:
             return ring.empty
@@ -363,9 +368,8 @@ class RingReader:
             self.next = head - 1
         first = self.next
         if head - first != 1:
-            if head - first > ring.slots:  # lapped: these are gone
-                self.lost += head - ring.slots - first
-                self.next = head - ring.slots
+            if head - first > ring.slots:
+                self._skip_lapped(head)
             return False
         i = first % ring.slots
         isz = ring._isz  # noqa: SLF001
@@ -387,9 +391,8 @@ class RingReader:
         head = ring._hq[0]  # noqa: SLF001  sync: records below head are whole (or being overwritten)
         if self.latest_only and head > self.next:
             self.next = head - 1
-        if head - self.next > ring.slots:  # lapped: these are gone
-            self.lost += head - ring.slots - self.next
-            self.next = head - ring.slots
+        if head - self.next > ring.slots:
+            self._skip_lapped(head)
         n = head - self.next
         if max_records is not None:
             n = min(n, max_records)
