@@ -26,7 +26,8 @@ from shared.records import TORQUE, to_ns
 # one-record hand-off makes no array (numpy's machinery, run cold each tick, cost more
 # than the copy)
 _TORQUE = struct.Struct("<qq2d")
-assert _TORQUE.size == TORQUE.itemsize
+assert _TORQUE.size == TORQUE.itemsize and TORQUE.names == ("k", "out_ns", "tau") \
+    and [TORQUE.fields[f][1] for f in TORQUE.names] == [0, 8, 16]  # the same layout
 
 
 def main(spec: RunSpec) -> None:
