@@ -1,2 +1,2 @@
-"""The host CPU: user interface, run-time executive, trajectories,
-force forwarding and the mode 4/5 filters. The rig's launcher and CLI live here."""
+"""The host CPU's program: run-time executive, trajectories and their download, force
+forwarding from the sensor's DPRAM to the servo's, and the mode 4/5 filters."""

@@ -8,23 +8,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-import orjson
-
-from host.inline import run_inline
-from host.launcher import run_processes
+from rig.inline import run_inline
+from rig.launcher import run_processes
+from rig.recorder import channels_equal
 from shared.config import CONFIG_DIR, load_config
-
-
-def channels_equal(a: dict, b: dict) -> list[str]:
-    """Topics whose messages differ between two runs' messages-by-topic."""
-    opt = orjson.OPT_SERIALIZE_NUMPY
-    bad = []
-    for topic in sorted(set(a) | set(b)):
-        ma = [(t, orjson.dumps(m, option=opt)) for t, m in a.get(topic, [])]
-        mb = [(t, orjson.dumps(m, option=opt)) for t, m in b.get(topic, [])]
-        if ma != mb:
-            bad.append(topic)
-    return bad
 
 
 def main() -> int:

@@ -13,10 +13,10 @@ import sys
 
 import numpy as np
 
-from host.cli import build_parser, run_config
-from host.inline import run_inline
+from rig.cli import build_parser, run_config
+from rig.inline import run_inline
+from rig.recorder import encode_json
 from shared.config import CONFIG_DIR, load_config
-from shared.recorder import encode_json
 
 
 def configs() -> dict[str, dict]:

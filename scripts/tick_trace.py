@@ -77,7 +77,7 @@ def main(argv: list[str]) -> int:
         args = argv or []
         if "--out" not in args:
             args = [*args, "--out", str(Path(tmp) / "run")]
-        cmd = [sys.executable, "-c", "from host.cli import main; main()", "run", *args]
+        cmd = [sys.executable, "-c", "from rig.cli import main; main()", "run", *args]
         done = subprocess.run(cmd, env=env, timeout=600, stdout=subprocess.DEVNULL)
         if done.returncode != 0:
             print(f"tick_trace: rig run exited {done.returncode}", file=sys.stderr)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-PACKAGES = ("plant", "force_dsp", "host", "servo_dsp", "shared")
+PACKAGES = ("plant", "force_dsp", "host", "servo_dsp", "shared", "rig")
 _ROOT = Path(__file__).resolve().parent.parent  # where the rig's packages are
 _STAMP = "kernel-sources.sha1"  # in shared/__pycache__, beside shared's caches
 

@@ -142,7 +142,7 @@ class Peer:
             _raise_priority()
         # Everything built so far lives to the end: keep the cyclic collector from walking
         # it again (a full collection of numpy + numba's objects pauses for milliseconds).
-        # What the launcher built came frozen (host.launcher forks with it frozen), so this
+        # What the launcher built came frozen (rig.launcher forks with it frozen), so this
         # collection walks only what this process made.
         gc.collect()
         gc.freeze()

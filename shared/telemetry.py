@@ -1,6 +1,6 @@
 """The rig's telemetry channels: what each processor logs, one MCAP channel per stream,
 each with a schema Foxglove decodes (the recorder writes the batched ones as protobuf,
-shared/protolog.py, the events as JSON with a JSON Schema). High-rate streams send one
+rig/protolog.py, the events as JSON with a JSON Schema). High-rate streams send one
 message per batch, every field an array of the batch's values, each row with its own
 time, so nothing is dropped or decimated.
 

@@ -25,7 +25,7 @@ def cfg() -> dict:
 def run_rig(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
     """Run the `rig` CLI in a child process, bounded in time."""
     return subprocess.run(
-        [sys.executable, "-m", "host.cli", *args],
+        [sys.executable, "-m", "rig.cli", *args],
         capture_output=True, text=True, timeout=timeout,
     )
 
@@ -35,7 +35,7 @@ def run_wall(cfg: dict, out_dir=None, progress=None):  # noqa: ANN001
     the run safe-stopped because this machine could not keep real time: the plant fell
     behind and the loop ran away on stale joints. That is the interlocks working on an
     overloaded machine, not the mechanism under test failing."""
-    from host.launcher import RigFaultError, run_processes
+    from rig.launcher import RigFaultError, run_processes
     from servo_dsp.main import OVERLOADED
 
     try:

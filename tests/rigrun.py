@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import functools
 
-from host.inline import run_inline
-from host.summary import concat, summarize
+from rig.inline import run_inline
+from rig.summary import concat, summarize
 from shared.config import CONFIG_DIR, load_config
 
 

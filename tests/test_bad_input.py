@@ -1,7 +1,7 @@
 """Malformed input as a user meets it (issue 6): every case below is one line on stderr
 that names the problem (the key, flag or file), exit status 2 and never a traceback, and it
 is refused before anything starts: no rig process, no benchmark, no output folder. Most
-cases run in-process through host.cli.main (fast); a few run end to end as the `rig`
+cases run in-process through rig.cli.main (fast); a few run end to end as the `rig`
 command. tests/test_cli.py and tests/test_config.py hold the older cases; none is
 repeated here."""
 
@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-import host.inline
-import host.latency
-import host.launcher
-import plant.impact
-from host import cli
+import rig.impact
+import rig.inline
+import rig.latency
+import rig.launcher
+from rig import cli
 from tests.conftest import run_rig
 
 # Files a case can hand to --config (or RUN), by name: "{name}" in a case's argv.
@@ -270,11 +270,11 @@ def nothing_starts(monkeypatch):
     def started(*_args, **_kwargs):
         raise AssertionError("a malformed input started a run")
 
-    monkeypatch.setattr(host.launcher, "run_processes", started)
-    monkeypatch.setattr(host.inline, "run_inline", started)
-    monkeypatch.setattr(host.latency, "run_latency", started)
-    monkeypatch.setattr(plant.impact, "run_impact", started)
-    monkeypatch.setattr(plant.impact, "sweep", started)
+    monkeypatch.setattr(rig.launcher, "run_processes", started)
+    monkeypatch.setattr(rig.inline, "run_inline", started)
+    monkeypatch.setattr(rig.latency, "run_latency", started)
+    monkeypatch.setattr(rig.impact, "run_impact", started)
+    monkeypatch.setattr(rig.impact, "sweep", started)
 
 
 def _materialise(argv: list[str], tmp_path: Path) -> tuple[list[str], list[str]]:

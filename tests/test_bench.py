@@ -9,7 +9,7 @@ import json
 import numpy as np
 import pytest
 
-from host import bench
+from rig import bench
 from tests.conftest import run_rig
 
 MS = 1e-3
@@ -102,7 +102,7 @@ def test_bench_modes_at_several_force_rates_runs_modes_2_4_5_at_each():
 
 
 def _inline(cfg: dict) -> tuple[dict, dict]:
-    from host.inline import run_inline
+    from rig.inline import run_inline
 
     return run_inline(cfg, None)
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from host.cli import build_parser
+from rig.cli import build_parser
 from tests.conftest import run_rig
 
 

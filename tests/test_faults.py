@@ -13,8 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from host.inline import run_inline
-from host.launcher import STOP_S, RigFaultError, run_processes
+from rig.inline import run_inline
+from rig.launcher import STOP_S, RigFaultError, run_processes
+from rig.recorder import read_channels
 from servo_dsp.core import (
     FAULT_ESTOP,
     FAULT_FORCE_LIMIT,
@@ -25,7 +26,6 @@ from servo_dsp.core import (
 from shared.boards import PROCESSORS
 from shared.config import CONFIG_DIR, load_config
 from shared.inject import Injector, parse_injection
-from shared.recorder import read_channels
 from shared.records import STOPPED
 from tests.conftest import run_wall
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plant.impact import run_impact, sweep
+from rig.impact import run_impact, sweep
 from shared.config import load_config
 
 

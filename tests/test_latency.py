@@ -14,8 +14,8 @@ import re
 
 import pytest
 
-from host import latency
-from host.latency import RECORD_SIZES, TRANSPORTS, ring_throughput, run_latency
+from rig import latency
+from rig.latency import RECORD_SIZES, TRANSPORTS, ring_throughput, run_latency
 from tests.conftest import run_rig
 
 FIGURES = ("p50_us", "p99_us", "p999_us", "max_us")

@@ -11,15 +11,14 @@ import re
 import numpy as np
 import pytest
 
-from host.faults import RigFaultError
-from host.inline import InlineRig, run_inline
-from host.launcher import run_processes
-from scripts.check_determinism import channels_equal
+from rig.faults import RigFaultError
+from rig.inline import InlineRig, run_inline
+from rig.launcher import run_processes
+from rig.recorder import channels_equal, read_channels
 from servo_dsp.core import FAULT_LAW, FAULT_NAMES
 from shared.config import CONFIG_DIR, ConfigError, load_config
 from shared.force_filter import make_filter
 from shared.plugins import PluginError
-from shared.recorder import read_channels
 from shared.records import STOPPED
 from tests.conftest import run_rig
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import pytest
 
-from shared import recorder
-from shared.recorder import Recorder, read_channels
+from rig import recorder
+from rig.recorder import Recorder, read_channels
 from shared.telemetry import SERVO_EVENTS
 
 

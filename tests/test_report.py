@@ -30,7 +30,7 @@ def run_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def run_data(run_dir):
-    from host.report import load_run
+    from rig.report import load_run
 
     return load_run(run_dir)[0]
 
@@ -81,7 +81,7 @@ def test_a_run_that_is_not_there_or_not_a_log_is_one_line_and_exit_2(tmp_path):
 
 
 def test_every_panel_is_labelled_with_units_and_has_a_legend(run_data):
-    from host.report import FIGURES
+    from rig.report import FIGURES
 
     for name, build, _ in FIGURES:
         fig = build(run_data)
@@ -95,7 +95,7 @@ def test_every_panel_is_labelled_with_units_and_has_a_legend(run_data):
 
 
 def test_the_force_figure_draws_the_set_point_and_the_path_both_walls(run_data):
-    from host.report import fig_normal_force, fig_path
+    from rig.report import fig_normal_force, fig_path
 
     labels = {ln.get_label() for ax in fig_normal_force(run_data).axes for ln in ax.lines}
     assert {"set point $f_{nd}$", "true $f_n$ (plant)", "first contact (plant)"} <= labels
@@ -112,8 +112,8 @@ def test_the_force_figure_draws_the_set_point_and_the_path_both_walls(run_data):
 
 
 def test_a_log_without_the_config_record_is_rebuilt_from_the_summary(run_dir, tmp_path):
-    from host.report import load_run, write_report
-    from shared.recorder import Recorder, read_channels
+    from rig.recorder import Recorder, read_channels
+    from rig.report import load_run, write_report
 
     old = tmp_path / "old"
     old.mkdir()

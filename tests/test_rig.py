@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from shared import protolog
+from rig import protolog
 from shared.telemetry import BY_TOPIC
 from tests.conftest import run_rig
 from tests.rigrun import run

@@ -1,4 +1,4 @@
-"""The launcher's threads step aside while a rig runs (host/scheduling.py), only on an
+"""The launcher's threads step aside while a rig runs (rig/scheduling.py), only on an
 otherwise idle machine, and come back."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-import host.scheduling as scheduling
+import rig.scheduling as scheduling
 
 needs_restore = pytest.mark.skipif(not scheduling.can_leave_idle_policy(),
                                    reason="this user may not leave SCHED_IDLE again")

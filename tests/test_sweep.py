@@ -10,8 +10,8 @@ import shutil
 
 import pytest
 
-from host import sweep
-from host.cli import main
+from rig import sweep
+from rig.cli import main
 from tests.conftest import run_rig
 
 # 2 modes x 2 seeds; 4 s of rig time covers the first touch (about 3.4 s)

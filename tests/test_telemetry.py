@@ -45,7 +45,7 @@ def test_a_deferred_batch_waits_for_emit_due_and_keeps_every_row_in_order():
 
 
 def test_a_batched_channel_round_trips_through_its_protobuf_message_bit_for_bit():
-    from shared import protolog
+    from rig import protolog
     from shared.telemetry import PLANT_TRUTH, SERVO_TICK
 
     lay = protolog.layout(FORCE_SAMPLES)
@@ -63,7 +63,7 @@ def test_a_batched_channel_round_trips_through_its_protobuf_message_bit_for_bit(
 def test_a_batch_that_does_not_fit_its_schema_is_refused():
     import pytest
 
-    from shared import protolog
+    from rig import protolog
     from shared.telemetry import PLANT_EVENTS
 
     lay = protolog.layout(FORCE_SAMPLES)

@@ -11,11 +11,10 @@ import signal
 import numpy as np
 import pytest
 
-from host.inline import run_inline
-from host.launcher import RigFaultError, run_processes
-from scripts.check_determinism import channels_equal
+from rig.inline import run_inline
+from rig.launcher import RigFaultError, run_processes
+from rig.recorder import channels_equal, read_channels
 from shared.config import CONFIG_DIR, load_config
-from shared.recorder import read_channels
 
 
 def _cfg(mode: int, *overrides: str) -> dict:
@@ -33,7 +32,7 @@ def _raw(path) -> dict:
 
 
 def _serialised(messages: dict) -> dict:
-    from shared.recorder import encode
+    from rig.recorder import encode
 
     return {t: [(ts, encode(t, m)) for ts, m in v] for t, v in messages.items()}
 

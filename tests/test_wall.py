@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from host.launcher import RigFaultError, run_processes
-from host.summary import summarize
+from rig.launcher import RigFaultError, run_processes
+from rig.summary import summarize
 from shared.commands import FORCE_DSP_SETTINGS, apply_force_dsp_setup, force_dsp_setup
 from shared.config import CONFIG_DIR, load_config
 from shared.pacing import Pacer
@@ -124,7 +124,7 @@ def test_a_hung_processor_is_named_by_the_watchdog_and_nothing_leaks(tmp_path):
     assert stopped
     assert _rig_segments() == before
     assert pss_mib(stopped[0]) is None  # the launcher ended it
-    from shared.recorder import read_channels
+    from rig.recorder import read_channels
 
     (fault,) = [m for _, m in read_channels(tmp_path / "run.mcap")["/rig/faults"]]
     assert fault["process"] == "plant" and "stopped answering" in fault["reason"]
@@ -139,10 +139,10 @@ def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(t
     import subprocess
     import sys
 
-    from shared.recorder import read_channels
+    from rig.recorder import read_channels
 
     proc = subprocess.Popen(
-        [sys.executable, "-m", "host.cli", "run", "--clock", "wall", "--out", str(tmp_path)],
+        [sys.executable, "-m", "rig.cli", "run", "--clock", "wall", "--out", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         _wait_for_ticks(proc.pid, 100)  # into the run

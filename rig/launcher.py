@@ -24,12 +24,12 @@ from pathlib import Path
 import numpy as np
 
 from force_dsp.main import main as force_dsp_main
-from host.faults import RigFaultError
-from host.inline import check_timing, run_ticks, table_of
 from host.main import main as host_main
-from host.scheduling import Background, OtherLoad, quiet
 from host.trajectory import generate
 from plant.main import main as plant_main
+from rig.faults import RigFaultError
+from rig.inline import check_timing, run_ticks, table_of
+from rig.scheduling import Background, OtherLoad, quiet
 from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
@@ -51,7 +51,7 @@ ESTOP_WAIT_S = 1.0
 def run_processes(cfg: dict, out_dir: Path | None,
                   progress: Callable[[int, int], None] | None = None) -> tuple[dict, dict]:
     """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
-    facts) like host.inline.run_inline.
+    facts) like rig.inline.run_inline.
 
     Supervision, and its bounds (docs/faults.md): a processor that dies is noticed by the
     death watch as soon as the kernel has torn it down (a few ms); one that hangs, when its
@@ -61,7 +61,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     killed), the log is finished with a /rig/faults event naming the processor, and every
     board is unlinked. Ctrl-C (SIGINT) only raises a flag that the recording loop acts on
     (the operator's e-stop, then the stop), so it never cuts a message or the log short."""
-    from shared.recorder import Recorder
+    from rig.recorder import Recorder
 
     wall0 = time.perf_counter()
     others = OtherLoad()  # what other programs take of the cores while the rig starts
@@ -89,7 +89,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
                    "host": (host_main, (spec, table)), "servo_dsp": (servo_main, (spec,))}
         # Load every compiled kernel here, before the fork: the processes inherit them
         # instead of each loading its own (about 0.6 s apiece).
-        from host.inline import InlineRig
+        from rig.inline import InlineRig
 
         InlineRig(cfg).prime()
         # Fork with every object the processes inherit frozen: the cyclic collector in a
@@ -256,7 +256,7 @@ class _Log:
     into memory (for the summary), and each processor's last word: "done" (with a safe
     stop's reason, if any), "error" (why it failed) or "aborted"."""
 
-    def __init__(self, rec) -> None:  # noqa: ANN001 - a shared.recorder.Recorder or None
+    def __init__(self, rec) -> None:  # noqa: ANN001 - a rig.recorder.Recorder or None
         self.rec = rec
         self.boxes: list = []
         self.messages: dict[str, list[tuple[int, dict]]] = {}

@@ -34,7 +34,7 @@ from typing import Any
 
 from shared.config import CONFIG_DIR, ConfigError, load_config
 
-# Axes named like the `rig run` flags that set one key (host/cli.py run_config).
+# Axes named like the `rig run` flags that set one key (rig/cli.py run_config).
 FLAG_KEYS: dict[str, str] = {
     "control": "servo.control", "zeta": "plant.wall.zeta_m", "speed": "task.speed",
     "force": "task.force_N", "force_rate": "force_dsp.rate_hz", "cycles": "task.cycles",
@@ -352,9 +352,9 @@ def run_point(cfg: dict, log_dir: str | None = None) -> dict:
     "summary": ...} or {"status": "failed", "error": one line, "detail": traceback}.
     Never raises for a failing run, so one bad point cannot stop the others."""
     try:
-        from host.inline import run_inline
-        from host.launcher import run_processes
-        from host.summary import summarize
+        from rig.inline import run_inline
+        from rig.launcher import run_processes
+        from rig.summary import summarize
 
         out = None
         if log_dir is not None:
@@ -376,7 +376,7 @@ def cluster_point(cfg: dict, log_dir: str | None = None) -> dict:
     root = str(Path(__file__).resolve().parents[1])  # the same code as this worker's
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
-    r = subprocess.run([sys.executable, "-m", "host.sweep"], cwd=root, env=env, text=True,
+    r = subprocess.run([sys.executable, "-m", "rig.sweep"], cwd=root, env=env, text=True,
                        input=json.dumps({"cfg": cfg, "log_dir": log_dir}),
                        capture_output=True, check=False)
     try:
@@ -665,7 +665,7 @@ def run_sweep(spec: Spec, out: Path, workers: int | None = None,
 
 
 def _point_main() -> int:
-    """`python -m host.sweep`: run one point given as JSON on stdin ({"cfg", "log_dir"})
+    """`python -m rig.sweep`: run one point given as JSON on stdin ({"cfg", "log_dir"})
     and print its record as JSON (cluster_point's fresh interpreter)."""
     req = json.load(sys.stdin)
     res = run_point(req["cfg"], req.get("log_dir"))

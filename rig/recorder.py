@@ -1,6 +1,6 @@
 """The MCAP recorder: every telemetry channel into one file that opens in Foxglove and
 reads back with the mcap Python reader (CRCs validated). The batched channels' messages
-are protobuf (shared/protolog.py: their arrays' bytes, packed; JSON text cost 9-12 % of a
+are protobuf (rig/protolog.py: their arrays' bytes, packed; JSON text cost 9-12 % of a
 run), the events JSON (orjson); chunks are LZ4-compressed (a run's 8.7 MB in 12 ms, against
 zstd's 41 ms, for a 6.3 MB file against 5.0 MB). Log and publish times are rig time, so a
 virtual run and an inline run of the same config write identical messages.
@@ -21,7 +21,7 @@ import numpy as np
 import orjson
 from mcap.writer import CompressionType, Writer
 
-from shared import protolog
+from rig import protolog
 from shared.telemetry import CHANNELS
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
@@ -53,7 +53,7 @@ def encode_json(message: dict) -> bytes:
 
 def encode(topic: str, message: dict) -> bytes:
     """A telemetry message as the log stores it: protobuf for a batched channel
-    (shared/protolog.py), JSON for the rest."""
+    (rig/protolog.py), JSON for the rest."""
     lay = _LAYOUTS.get(topic)
     if lay is not None:
         return protolog.encode(lay, message)
@@ -187,3 +187,15 @@ def read_config(path: str | Path) -> dict | None:
             if record.name == CONFIG_METADATA:
                 return json.loads(record.metadata["json"])
     return None
+
+
+def channels_equal(a: dict, b: dict) -> list[str]:
+    """Topics whose messages differ between two runs' messages-by-topic."""
+    opt = orjson.OPT_SERIALIZE_NUMPY
+    bad = []
+    for topic in sorted(set(a) | set(b)):
+        ma = [(t, orjson.dumps(m, option=opt)) for t, m in a.get(topic, [])]
+        mb = [(t, orjson.dumps(m, option=opt)) for t, m in b.get(topic, [])]
+        if ma != mb:
+            bad.append(topic)
+    return bad

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from host.bench import ModeResult  # noqa: E402
+from rig.bench import ModeResult  # noqa: E402
 
 # Modes that behave alike (4 and 5 often do) stay visible on top of each other.
 _STYLES = ("-", "--", "-.", ":", (0, (6, 2, 1, 2)))

@@ -24,10 +24,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from force_dsp.stage import ForceDspStage
-from host.faults import RigFaultError
 from host.stage import HostStage
 from host.trajectory import generate
 from plant.stage import PlantStage
+from rig.faults import RigFaultError
 from servo_dsp.core import law_class
 from servo_dsp.stage import ServoStage
 from shared.boards import layouts
@@ -194,7 +194,7 @@ class InlineRig:
 def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None
                ) -> tuple[dict, dict]:
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts)."""
-    from shared.recorder import Recorder
+    from rig.recorder import Recorder
 
     if cfg["inject"]["events"]:
         raise ConfigError("inject.events: fault injection needs the four processes; use "

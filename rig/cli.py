@@ -302,7 +302,7 @@ def format_table(rows: Sequence[dict]) -> str:
 
 
 def _cmd_impact(args: argparse.Namespace) -> int:
-    from plant.impact import ImpactError, run_impact, sweep
+    from rig.impact import ImpactError, run_impact, sweep
 
     cfg = load_config(args.config, args.overrides)
     if args.sweep:
@@ -341,8 +341,8 @@ _RUN_ROWS = (
 def _checked_plan(cfg: dict, who: str) -> float:
     """Refuse a config whose schedule or trajectory cannot run, before any output folder
     or process exists; returns the run's length in simulated seconds."""
-    from host.inline import check_timing, run_ticks
     from host.trajectory import TrajectoryError, generate
+    from rig.inline import check_timing, run_ticks
 
     try:
         check_timing(cfg)
@@ -362,10 +362,10 @@ def _make_out(out: Path, who: str) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from host.inline import run_inline
-    from host.launcher import RigFaultError, run_processes
-    from host.summary import summarize
     from host.trajectory import TrajectoryError
+    from rig.inline import run_inline
+    from rig.launcher import RigFaultError, run_processes
+    from rig.summary import summarize
     from shared.inject import parse_injection
 
     cfg = run_config(args)
@@ -434,10 +434,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from host import bench
-    from host.inline import run_inline
-    from host.launcher import RigFaultError, run_processes
     from host.trajectory import TrajectoryError
+    from rig import bench
+    from rig.inline import run_inline
+    from rig.launcher import RigFaultError, run_processes
 
     out = Path(args.out or f"runs/bench-{args.bench}")
     sets = [*args.overrides, f"run.clock={args.clock}"]
@@ -471,14 +471,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                                             sets, args.config, bar.update)
                 rows = bench.mode_rows(results)
                 table, findings = bench.modes_markdown(rows), bench.mode_findings(rows)
-                from host.bench_plots import save_mode_plots
+                from rig.bench_plots import save_mode_plots
 
                 written = save_mode_plots(results, out)
             else:
                 rows = bench.bench_transition(runner, args.seed, sets, args.config, bar.update)
                 table = bench.transition_markdown(rows)
                 findings = bench.transition_findings(rows)
-                from host.bench_plots import save_transition_plot
+                from rig.bench_plots import save_transition_plot
 
                 written = [save_transition_plot(rows, out)]
         except TrajectoryError as e:  # a contact's own jitter (checked above otherwise)
@@ -506,7 +506,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 def _cmd_latency(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from host.latency import BenchmarkError, RigLengthError, format_markdown, run_latency, steps
+    from rig.latency import BenchmarkError, RigLengthError, format_markdown, run_latency, steps
 
     with tqdm(total=steps(args.rig_seconds), desc="latency", unit="step", file=sys.stderr,
               disable=None, leave=False) as bar:
@@ -539,7 +539,7 @@ _COMMANDS = {"impact": _cmd_impact, "run": _cmd_run, "bench": _cmd_bench,
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
-    from host.report import ReportError, write_report
+    from rig.report import ReportError, write_report
 
     try:
         write_report(args.run, args.out, on_written=lambda p: print(p, flush=True))
@@ -583,7 +583,7 @@ def _add_sweep_parser(sub: argparse._SubParsersAction) -> None:
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from host import sweep
+    from rig import sweep
 
     if args.workers is not None and args.scheduler is not None:
         raise UsageError("rig sweep: --workers is for the local pool; a cluster brings its "

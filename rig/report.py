@@ -27,17 +27,17 @@ import numpy as np
 matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402 - after the backend is chosen
 
-from host.summary import concat  # noqa: E402
 from host.trajectory import generate  # noqa: E402
+from rig.recorder import read_channels, read_config  # noqa: E402
+from rig.summary import concat  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
-from shared.recorder import read_channels, read_config  # noqa: E402
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
 
 # the 30-40 Hz band the thesis saw on its force signal (SPEC.md section 1)
 BAND_HZ = (30.0, 40.0)
 # the zoom around the first impact: this long before and after it
 ZOOM_S = (0.05, 0.35)
-# steady contact starts this long after the constrained law does (as host.summary)
+# steady contact starts this long after the constrained law does (as rig.summary)
 SETTLE_S = 0.5
 
 
@@ -90,7 +90,7 @@ class RunData:
 
     @functools.cached_property
     def fn_true_at_ticks(self) -> np.ndarray:
-        """The plant's true normal force at each tick time (as host.summary takes it)."""
+        """The plant's true normal force at each tick time (as rig.summary takes it)."""
         if not self.truth:
             return np.zeros(self.t.size)
         idx = np.clip(np.searchsorted(self.truth["t_ns"], self.tick["t_ns"]), 0,
@@ -120,7 +120,7 @@ class RunData:
     @functools.cached_property
     def frames(self) -> tuple[np.ndarray, np.ndarray, tuple[str, str]]:
         """Per-tick (n, t) unit vectors (N, 2) each, and their names. The wall's are fixed;
-        the cylinder's turn with the tip (as host.summary takes them); with no workpiece the
+        the cylinder's turn with the tip (as rig.summary takes them); with no workpiece the
         world axes x and y stand in."""
         p = self.tips("tick")
         if self.surface_kind == "cylinder":
@@ -139,7 +139,7 @@ class RunData:
     @functools.cached_property
     def steady(self) -> np.ndarray:
         """Tick indices of steady contact: the constrained law from SETTLE_S after it
-        started to the end of its first contiguous run (host.summary's noise window)."""
+        started to the end of its first contiguous run (rig.summary's noise window)."""
         cons = np.flatnonzero(self.tick["law"] == CONSTRAINED)
         if not cons.size:
             return cons
@@ -155,7 +155,7 @@ def tip_positions(q1: np.ndarray, q2: np.ndarray, l1: float, l2: float) -> np.nd
 
 
 def xi_true(cfg: dict) -> float:
-    """The plant's tangential force coefficient (host.summary's xi_true)."""
+    """The plant's tangential force coefficient (rig.summary's xi_true)."""
     tool = cfg["plant"]["tool"]
     return {0: tool["friction_coefficient"], 1: tool["grinding_coefficient_mode1"],
             2: tool["grinding_coefficient_mode2"]}[tool["finishing_mode"]]

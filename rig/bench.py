@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from host.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
+from rig.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
 from shared.config import CONFIG_DIR, load_config
 
 MODES = (1, 2, 3, 4, 5)

@@ -48,7 +48,7 @@ import numpy as np
 
 from shared.dpram import Register, Ring, RingReader, Segment
 
-_CTX = mp.get_context("fork")  # as host/launcher.py: children inherit the channels
+_CTX = mp.get_context("fork")  # as rig/launcher.py: children inherit the channels
 
 RECORD_SIZES = (64, 1024)
 TRANSPORTS = ("register", "ring", "pipe", "pipe_bytes", "queue")
@@ -430,8 +430,8 @@ def wall_rig_timing(seconds: float,
     temporary folder), and return each process's lateness (p50/p99/max, us) and missed
     deadlines; a rig that faults (a processor died or fell behind) gives its "fault"
     instead of figures."""
-    from host.launcher import RigFaultError, run_processes
     from host.trajectory import TrajectoryError
+    from rig.launcher import RigFaultError, run_processes
     from shared.config import CONFIG_DIR, load_config
 
     mode2 = [CONFIG_DIR / "modes" / "mode2.toml"]
