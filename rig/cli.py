@@ -588,6 +588,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     if args.workers is not None and args.scheduler is not None:
         raise UsageError("rig sweep: --workers is for the local pool; a cluster brings its "
                          "own workers")
+    if args.scheduler is not None:
+        try:
+            sweep.require_cluster()
+        except ConfigError as e:
+            raise UsageError(f"rig sweep: {e}") from None
     spec = sweep.load_spec(args.spec)
     out = Path(args.out or f"runs/sweep-{Path(args.spec).stem}")
     todo = sweep.pending(spec, out)

@@ -470,8 +470,22 @@ def run_local(points: list[Point], workers: int, log_dirs: dict[str, str | None]
                     on_result(p, fut.result())
 
 
+CLUSTER_EXTRA = "python3 -m pip install -e '.[cluster]'"
+
+
+def require_cluster() -> None:
+    """Refuse --scheduler in one line when dask.distributed is not installed: it comes
+    with the `cluster` extra only, since local sweeps never use it."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError as e:
+        raise ConfigError(f"--scheduler needs the cluster extra (dask, distributed): {e}; "
+                          f"install it with {CLUSTER_EXTRA}") from None
+
+
 def connect(scheduler: str, timeout_s: float = 10.0) -> Any:
     """A dask.distributed Client of the scheduler, or a ConfigError (a user's address)."""
+    require_cluster()
     from distributed import Client
 
     try:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import os
 import shutil
+import sys
 
 import pytest
 
@@ -219,3 +220,19 @@ def test_grid_generators_and_layering(tmp_path):
 def test_an_unreachable_scheduler_is_a_config_error():
     with pytest.raises(sweep.ConfigError, match="cannot reach the Dask scheduler"):
         sweep.connect("tcp://127.0.0.1:1", timeout_s=1.0)
+
+
+def test_scheduler_without_the_cluster_extra_is_one_line_and_exit_2(tmp_path, capsys,
+                                                                     monkeypatch):
+    """dask and distributed come with the cluster extra only: without them (their import
+    made to fail, as on a plain `pip install -e .`) --scheduler is refused in one line
+    naming the extra, before any point runs."""
+    spec = tmp_path / "grid.toml"
+    spec.write_text(GRID)
+    monkeypatch.setitem(sys.modules, "distributed", None)  # `import distributed` fails
+    rc = main(["sweep", str(spec), "--out", str(tmp_path / "o"),
+               "--scheduler", "tcp://127.0.0.1:1"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("error: rig sweep: --scheduler needs") and "[cluster]" in err[0]
+    assert not (tmp_path / "o").exists()
