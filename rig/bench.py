@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rig.faults import RigFaultError
 from rig.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
 from shared.config import CONFIG_DIR, load_config
 
@@ -280,12 +281,24 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                 cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml", *files],
                                   [*overrides, f"task.speed={speed}", f"plant.wall.zeta_m={zeta}",
                                    f"servo.control={control}", f"run.seed={seed}"])
-                s = summarize(cfg, *runner(cfg))
+                fault = None
+                try:
+                    s = summarize(cfg, *runner(cfg))
+                except RigFaultError as e:
+                    # the servo's force interlock tripping is how "unstable" shows; the
+                    # row keeps what the run showed up to its safe stop
+                    if e.partial is None:
+                        raise
+                    fault = str(e)
+                    s = summarize(cfg, *e.partial)
                 rows.append({"zeta_m": zeta, "speed": speed, "control": control,
                              "peak_normal_force_N": s["peak_normal_force_N"],
-                             "rebounds": s["rebounds"], "force_error_l2": s["force_error_l2"],
+                             "rebounds": s["rebounds"],
+                             "observed_peak_normal_force_N": s["observed_peak_normal_force_N"],
+                             "observed_rebounds": s["observed_rebounds"],
+                             "force_error_l2": s["force_error_l2"],
                              "switch_s": s["switch_s"],
-                             "first_contact_s": s["first_contact_s"]})
+                             "first_contact_s": s["first_contact_s"], "fault": fault})
                 if tick is not None:
                     tick()
     return rows
@@ -302,12 +315,18 @@ def transition_findings(rows: Sequence[dict]) -> list[str]:
                       and r["control"] == "transition")
             di = next(r for r in rows if r["speed"] == speed and r["zeta_m"] == zeta
                       and r["control"] == "direct")
-            lower = tr["peak_normal_force_N"] < di["peak_normal_force_N"]
-            out.append(f"{speed} speed, zeta {zeta * 1e3:.1f} mm: transition peak "
-                       f"{tr['peak_normal_force_N']:.1f} N vs direct "
-                       f"{di['peak_normal_force_N']:.1f} N ({'lower' if lower else 'NOT lower'}),"
-                       f" rebounds {tr['rebounds']} vs {di['rebounds']}"
-                       f"{'' if tr['rebounds'] <= 1 else ' (MORE than one)'}")
+            op_t, op_d = tr["observed_peak_normal_force_N"], di["observed_peak_normal_force_N"]
+            ratio = op_d / op_t if op_t > 0 else math.inf
+            ob_t, ob_d = tr["observed_rebounds"], di["observed_rebounds"]
+            fails = ("direct switch FAULTED (" + di["fault"] + ")" if di["fault"]
+                     else "direct switch completed")
+            out.append(f"{speed} speed, zeta {zeta * 1e3:.1f} mm, as the servo read it: peak "
+                       f"transition {op_t:.1f} N vs direct {op_d:.1f} N (direct/transition "
+                       f"{ratio:.2f}, thesis: several times), rebounds {ob_t} vs {ob_d} "
+                       f"(thesis: at most one vs several){'' if ob_t <= 1 else ' (MORE than one)'}"
+                       f"; {fails}; true peak {tr['peak_normal_force_N']:.1f} vs "
+                       f"{di['peak_normal_force_N']:.1f} N, true rebounds {tr['rebounds']} vs "
+                       f"{di['rebounds']}")
     return out
 
 
@@ -431,12 +450,15 @@ def modes_markdown(rows: Sequence[dict]) -> str:
 
 def transition_markdown(rows: Sequence[dict]) -> str:
     """The thesis's two tables in one: peak force and rebounds per zeta, speed, control."""
-    lines = ["| speed | zeta mm | control | peak N | rebounds | force error L2 (N s^0.5) |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| speed | zeta mm | control | observed peak N | observed rebounds | true peak N "
+             "| true rebounds | force error L2 (N s^0.5) | fault |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         l2 = "-" if r["force_error_l2"] is None else f"{r['force_error_l2']:.2f}"
         lines.append(f"| {r['speed']} | {r['zeta_m'] * 1e3:.1f} | {r['control']} "
-                     f"| {r['peak_normal_force_N']:.1f} | {r['rebounds']} | {l2} |")
+                     f"| {r['observed_peak_normal_force_N']:.1f} | {r['observed_rebounds']} "
+                     f"| {r['peak_normal_force_N']:.1f} | {r['rebounds']} | {l2} "
+                     f"| {r['fault'] or '-'} |")
     return "\n".join(lines)
 
 

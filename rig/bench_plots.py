@@ -85,21 +85,25 @@ def save_mode_plots(results: Sequence[ModeResult], out: Path) -> list[Path]:
 
 
 def transition_figure(rows: Sequence[dict]) -> plt.Figure:
-    """Peak force and rebounds against zeta, both controls and speeds."""
+    """Peak force and rebounds against zeta, both controls and speeds, as the servo read
+    them (the thesis's records); the true peak in faint lines beside them."""
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.5), layout="constrained")
     for speed, ls in (("low", "-"), ("high", "--")):
         for control, marker in (("transition", "o"), ("direct", "s")):
             rs = [r for r in rows if r["speed"] == speed and r["control"] == control]
             z = [r["zeta_m"] * 1e3 for r in rs]
             lab = f"{control}, {speed} speed"
-            a.plot(z, [r["peak_normal_force_N"] for r in rs], ls=ls, marker=marker, label=lab)
-            b.plot(z, [r["rebounds"] for r in rs], ls=ls, marker=marker, label=lab)
+            line, = a.plot(z, [r["observed_peak_normal_force_N"] for r in rs], ls=ls,
+                           marker=marker, label=lab)
+            a.plot(z, [r["peak_normal_force_N"] for r in rs], ls=ls, color=line.get_color(),
+                   alpha=0.3, label=f"{lab} (true)")
+            b.plot(z, [r["observed_rebounds"] for r in rs], ls=ls, marker=marker, label=lab)
     a.set_xlabel("wall location uncertainty zeta [mm]")
     a.set_ylabel("peak normal force [N]")
-    a.set_title("Peak normal force at impact")
+    a.set_title("Peak normal force (as read; faint: true)")
     b.set_xlabel("wall location uncertainty zeta [mm]")
     b.set_ylabel("rebounds [count]")
-    b.set_title("Rebounds (true contact losses)")
+    b.set_title("Rebounds (as read: force back to ~0 and up again)")
     for ax in (a, b):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)

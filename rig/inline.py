@@ -224,7 +224,9 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
         if rec is not None:
             rec.close()
     if facts["fault"]:
-        raise RigFaultError("servo_dsp", f"servo_dsp safe stop: {facts['fault']}")
+        facts["wall_time_s"] = time.perf_counter() - wall0
+        raise RigFaultError("servo_dsp", f"servo_dsp safe stop: {facts['fault']}",
+                            partial=(messages, facts))
     # start-up: planning, building the cores and loading their compiled kernels; wall
     # time: the run itself, from the first tick to the finished log
     facts["startup_s"] = startup

@@ -4,7 +4,8 @@ back from its MCAP. SI units: seconds, newtons, metres.
 
 Definitions that are ours (docs/metrics.md says why):
 - rebounds: true contact losses (plant, with hysteresis) after a cycle's first touch and
-  before its planned lift-off at B;
+  before its planned lift-off at B; observed_rebounds: the same window, counted from the
+  force the servo read (rig.observed, as the thesis's records show it);
 - constrained phase: the ticks the servo ran the constrained law;
 - force rise time: from the true normal force first reaching 10 % of f_nd after the first
   touch to first reaching 90 %; overshoot: the peak over the first contact segment above
@@ -19,6 +20,7 @@ import math
 
 import numpy as np
 
+from rig.observed import observed_peak, observed_rebounds
 from shared.arm import forward_kinematics
 from shared.force_filter import FORCE_DSP, HOST, make_filter
 from shared.plugins import PluginError, load_class
@@ -139,13 +141,16 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
 
     # rebounds: losses before each cycle's planned lift-off
     phase, cycle = tick["phase"], tick["cycle"]
-    rebounds = 0
+    # (observed: from the force the servo read at each tick, over the same windows)
+    rebounds = observed_bounces = 0
     for c in np.unique(cycle):
         rows = np.flatnonzero(cycle == c)
         leave = rows[phase[rows] == LEAVE]
         t0 = tick["t_ns"][rows[0]]
         t_leave = tick["t_ns"][leave[0]] if leave.size else tick["t_ns"][rows[-1]] + 1
         rebounds += sum(1 for t in losses if t0 <= t < t_leave)
+        window = rows[tick["t_ns"][rows] < t_leave]
+        observed_bounces += observed_rebounds(tick["f_n"][window])
 
     # force transient on the true normal force
     t_truth = truth["t_ns"] * 1e-9 if truth else np.zeros(0)
@@ -217,6 +222,8 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "filter_delay_s": filter_delay_s(cfg),
         "expected": expected_delays_s(cfg),
         "peak_normal_force_N": peak, "rebounds": rebounds,
+        "observed_peak_normal_force_N": observed_peak(tick["f_n"]),
+        "observed_rebounds": observed_bounces,
         "force_rise_time_s": rise, "force_overshoot_pct": overshoot,
         "force_error_l2": force_l2, "force_error_rms_N": force_rms,
         "normal_error_rms_m": n_rms, "tangential_error_rms_m": t_rms,
