@@ -1,4 +1,4 @@
-"""Mode 3's filter on the force DSP (SPEC.md section 4), a ForceFilter like any plug-in:
+"""Mode 3's filter on the force DSP (docs/model.md), a ForceFilter like any plug-in:
 average each block of block_length samples and publish one record per block, stamped
 with its newest sample. Its group delay is (n - 1)/2 sample periods; the record rate falls
 to rate/n."""

@@ -1,6 +1,6 @@
 """The force-sensor DSP's program: ADC counts in, a calibrated tool-frame wrench out.
 
-Per sample (SPEC.md section 1): counts -> volts, subtract the bias measured unloaded at
+Per sample (docs/model.md): counts -> volts, subtract the bias measured unloaded at
 start-up (it holds the bridge offsets and the tool's weight), compensate the temperature
 drift since then, calibrate with the 6x6 matrix, transfer the moment reference from the
 sensor origin to the tool tip, and flag saturation and overload. In mode 3 it then averages

@@ -1,4 +1,4 @@
-"""The host's force filters of modes 4 and 5 (SPEC.md section 4), run once per force record
+"""The host's force filters of modes 4 and 5 (docs/model.md), run once per force record
 as the host forwards it: ForceFilters (shared/force_filter.py) like any plug-in, named
 "sliding" and "variable" in host.filter.
 

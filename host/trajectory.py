@@ -1,4 +1,4 @@
-"""Off-line trajectory generation (SPEC.md section 3): the host computes the whole run's
+"""Off-line trajectory generation (docs/model.md): the host computes the whole run's
 desired motion before anything starts and downloads it to the servo DPRAM as a table, one
 row per servo tick.
 

@@ -1,4 +1,5 @@
-"""Compliant unilateral contact between the tool tip and the workpiece (SPEC.md section 1).
+"""Compliant unilateral contact between the tool tip and the workpiece (docs/model.md,
+"Surfaces and contact").
 
 The thesis saw the tip go into the surface: tool, sensor and fixture are compliant. A
 Hunt-Crossley penalty, f_n = k d^m (1 + c d'), is zero at touch-down and lift-off, so the
@@ -33,7 +34,7 @@ class ContactParams(NamedTuple):
 
 
 def tangential_ratio(cfg: dict) -> float:
-    """f_t / f_n along travel, from the tool's finishing mode (SPEC.md sign conventions)."""
+    """f_t / f_n along travel, from the tool's finishing mode (docs/model.md sign conventions)."""
     tool = cfg["plant"]["tool"]
     mode = tool["finishing_mode"]
     if mode == 1:

@@ -1,4 +1,4 @@
-"""Fixed-step integration of arm + contact (SPEC.md section 1).
+"""Fixed-step integration of arm + contact (docs/model.md, "The arm").
 
 Classical RK4 at a fixed step (config plant.integration.step_s). RK4 is stable for
 h * omega < 2.78 on an oscillator; docs/plant.md shows the default step gives well over

@@ -1,4 +1,4 @@
-"""The force/torque sensor's analog side (SPEC.md section 1, "Force sensor front end").
+"""The force/torque sensor's analog side (docs/model.md, "The force sensor and its noise").
 
 Six strain-gauge bridges see the wrench on the tool: the contact reaction, the tool's
 weight and the shaking of the air vane motor's unbalance (1x and 2x shaft speed). Each

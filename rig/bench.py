@@ -3,7 +3,8 @@
 modes       the five integration modes on the wall-transition task, each over many
             contacts whose timing against the servo tick is random (the wall's location
             jittered by a fraction of a millimetre and the force clock's phase drawn
-            uniformly, both seeded), against the delay formulas of SPEC.md section 4;
+            uniformly, both seeded), against the thesis's delay formulas (docs/model.md, "The five
+            integration modes");
 transition  transition control against direct switch over zeta and both speeds.
 
 Each contact is a full rig run (the virtual clock by default), cut off once the contact
@@ -36,7 +37,7 @@ Runner = Callable[[dict], tuple[dict, dict]]
 
 
 def thesis_delays_s(cfg: dict) -> dict[str, list[float]]:
-    """SPEC.md section 4's analytic ranges for this config's mode, evaluated with its own
+    """The thesis's analytic ranges (docs/model.md) for this config's mode, evaluated with its own
     t_s, T_s, dt and dT_f (the filter's group delay). The formulas take the host's
     forwarding and the DSP's processing as instantaneous."""
     T = cfg["servo"]["period_s"]
@@ -96,7 +97,7 @@ class Contact:
     """One contact's figures and the signals the plots need."""
 
     summary: dict
-    sample_delays: np.ndarray  # output minus the newest sample used (DESIGN.md)
+    sample_delays: np.ndarray  # output minus the newest sample used (docs/metrics.md)
     force_ages: np.ndarray     # output minus the mean sample time behind the force used
     filter_delays: np.ndarray
     transient_t: np.ndarray  # s since the true first touch

@@ -148,7 +148,7 @@ def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers typ
         "5 mm), each over many contacts whose timing against the servo tick is random: the "
         "wall's place jittered by +-0.25 mm and the force clock's phase drawn uniformly, "
         "both seeded. Each contact is one rig run, stopped 1.6 s after the planned touch. "
-        "Prints a Markdown table (delays in ms: min / p50 / max, beside SPEC.md's formulas "
+        "Prints a Markdown table (delays in ms: min / p50 / max, beside the thesis's formulas "
         "and whether the measurement falls inside them) and the thesis's findings as "
         "measured; writes modes.json, modes.csv, modes.md, transients.png and spectra.png "
         "to --out.")

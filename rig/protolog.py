@@ -1,5 +1,5 @@
-"""The log's batched channels as protobuf, which Foxglove decodes like JSON (DESIGN.md:
-"or another encoding Foxglove decodes, if JSON is too slow: measure first").
+"""The log's batched channels as protobuf, which Foxglove decodes like JSON: the
+log may use any encoding Foxglove decodes, and JSON was too slow (docs/metrics.md, "Speed").
 
 Measured: formatting every number of the batches as JSON text was about 9 % of an inline
 run's wall time and 12 % of a virtual one's (the recorder's backlog at the end); a batch

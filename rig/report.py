@@ -33,7 +33,7 @@ from rig.summary import concat  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
 
-# the 30-40 Hz band the thesis saw on its force signal (SPEC.md section 1)
+# the 30-40 Hz band the thesis saw on its force signal (docs/model.md)
 BAND_HZ = (30.0, 40.0)
 # the zoom around the first impact: this long before and after it
 ZOOM_S = (0.05, 0.35)

@@ -1,4 +1,4 @@
-"""summary.json: the run's measurements (DESIGN.md's contract), computed from its
+"""summary.json: the run's measurements (docs/metrics.md says what each means), computed from its
 telemetry, so the same function serves an inline run, a multi-process run and a run read
 back from its MCAP. SI units: seconds, newtons, metres.
 

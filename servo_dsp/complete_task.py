@@ -1,4 +1,4 @@
-"""The thesis's complete-task controller (SPEC.md section 2), the servo's built-in law and
+"""The thesis's complete-task controller (docs/model.md), the servo's built-in law and
 the default of servo.law: the supervisor's event-based switching between the unconstrained
 (adaptive Slotine-Li or computed torque), transition and constrained (adaptive hybrid
 position/force) laws, the adaptation of beta_hat and xi_hat, the force error integral

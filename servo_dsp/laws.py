@@ -1,4 +1,4 @@
-"""The servo DSP's control laws (SPEC.md section 2), as compiled pure functions of the
+"""The servo DSP's control laws (docs/model.md), as compiled pure functions of the
 tick's inputs and the law's state. The caller (ServoCore) owns the state and integrates
 the adaptation laws with the tick period, like the real DSP's fixed-step program.
 

@@ -1,4 +1,4 @@
-"""Trajectory modification at the first impact (SPEC.md section 2, law 2): the actual
+"""Trajectory modification at the first impact (docs/model.md, "The control laws"): the actual
 surface location, taken from the tip's position when the impact is detected, replaces the
 believed one; from then on the desired normal velocity is zero and the tangential part of
 the plan is kept.

@@ -1,4 +1,4 @@
-"""Event-based switching between the control laws (SPEC.md section 2, item 4).
+"""Event-based switching between the control laws (docs/model.md, "The control laws", 4).
 
 Transition control: unconstrained motion until the first impact (the normal force the
 servo reads crosses impact_threshold_N), then the transition law until stable contact,

@@ -1,4 +1,4 @@
-"""Rigid-body model of the planar two-link direct-drive arm (SPEC.md section 1), shared
+"""Rigid-body model of the planar two-link direct-drive arm (docs/model.md, "The arm"), shared
 by the plant (its dynamics), the host (trajectory checks) and the servo (its laws).
 
 The scalar kernels return tuples so the integrator can call them in its inner loop without

@@ -1,4 +1,4 @@
-"""The rig's boards (DESIGN.md, DPRAM): what each segment holds and who writes it. Every
+"""The rig's boards (docs/rig.md, "Boards"): what each segment holds and who writes it. Every
 part has exactly one writer; watermarks are tick counts ("all my output for ticks below w
 is written").
 

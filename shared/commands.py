@@ -1,4 +1,5 @@
-"""The host's commands to the force DSP (DESIGN.md: host --command mailbox--> force_dsp).
+"""The host's commands to the force DSP (host --command mailbox--> force_dsp;
+docs/rig.md, "Boards").
 The run-time executive decides how the sensor is sampled, filtered and zeroed; the DSP
 learns it from the command before time starts, not from its own copy of the config."""
 

@@ -1,4 +1,5 @@
-"""Dual-port RAM on shared memory: the only way the rig's processes talk (DESIGN.md).
+"""Dual-port RAM on shared memory: the only way the rig's processes talk (docs/model.md,
+"The software: boards, records, watermarks, clocks").
 
 One named segment per board, created and unlinked by the launcher. Inside a segment:
 - Register: the latest value, single writer, seqlock (sequence odd while writing). A reader

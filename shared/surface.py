@@ -1,4 +1,4 @@
-"""The workpieces (SPEC.md section 1): unilateral constraint surfaces phi(x) <= 0 in free
+"""The workpieces (docs/model.md): unilateral constraint surfaces phi(x) <= 0 in free
 space, with phi the signed distance into the material.
 
 Conventions (ours): n is the unit outward normal, from the workpiece into free space. The

@@ -16,7 +16,7 @@ MS = 1e-3
 
 
 @pytest.mark.parametrize("mode, sample, switch", [
-    # SPEC.md section 4 with T_s = 4 ms, dt = 0.6 ms; modes 3-5 at 2 kHz, dT_f = 3.5 t_s
+    # docs/model.md's mode table with T_s = 4 ms, dt = 0.6 ms; modes 3-5 at 2 kHz, dT_f = 3.5 t_s
     (1, (4.6, 4.6), (4.6, 4.6)),
     (2, (0.6, 0.85), (0.85, 0.85)),       # 4 kHz: t_s = 0.25 ms
     (3, (2.35, 6.35), (2.35, 10.35)),

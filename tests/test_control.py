@@ -1,4 +1,4 @@
-"""The control laws against their Lyapunov functions (SPEC.md section 2) and the thesis's
+"""The control laws against their Lyapunov functions (docs/model.md) and the thesis's
 free-motion and adaptation results, on the inline rig.
 
 Bounds on V: the laws are continuous-time results run by a 250 Hz sampled controller with
@@ -186,7 +186,7 @@ def _excitation(experiment: str) -> np.ndarray:
 
 
 def test_motion_2_is_the_more_exciting_path():
-    # SPEC.md: the circle is persistently exciting; per cycle its weakest direction is
+    # docs/model.md: the circle is persistently exciting; per cycle its weakest direction is
     # excited more than motion 1's (measured 0.53 against 0.30)
     assert _excitation("free-motion-2")[0] > 1.5 * _excitation("free-motion-1")[0]
 

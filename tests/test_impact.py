@@ -1,4 +1,4 @@
-"""The five free-impact behaviours of SPEC.md section 1 over the thesis's sweep grid."""
+"""The five free-impact behaviours of docs/model.md over the thesis's sweep grid."""
 
 from __future__ import annotations
 

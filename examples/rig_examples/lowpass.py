@@ -1,7 +1,7 @@
 """A first-order low-pass force filter on the host, as a plug-in ForceFilter: each record's
 force through y += a (x - y), a = 1 - exp(-2 pi f_c dt), dt the time since the previous
 record (so it keeps its cut-off whatever the record rate). It takes the 30-40 Hz
-components of the sensor signal (SPEC.md section 1) down by 4-6 dB at f_c = 20 Hz, for a
+components of the sensor signal (docs/model.md) down by 4-6 dB at f_c = 20 Hz, for a
 group delay of 1/(2 pi f_c) (8 ms): more smoothing than mode 4's 8-sample average at
 2 kHz (1.75 ms), and more delay. It filters Fx, Fy, Fz, the columns the host forwards,
 in plain Python floats."""
