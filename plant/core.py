@@ -11,6 +11,7 @@ from plant.burrs import burrs
 from plant.contact import ContactParams, contact_params
 from plant.dynamics import PEN, RECORD_WIDTH, T, advance, truth_rows, write_record
 from plant.ground_truth import ContactMonitor, _track
+from plant.mount import Mount, mount_params
 from plant.resolver import Resolver
 from plant.sensor import AnalogFrontEnd, SensorParams, front_end_chunk
 from shared.arm import ArmParams, arm_params, saturate
@@ -19,23 +20,26 @@ from shared.surface import Surface, true_surface
 
 # The chunk kernel takes its constants as one flat array (numba unboxes a NamedTuple
 # argument field by field, microseconds a call): ArmParams, ContactParams, Surface,
-# SensorParams without its seed, then the step, the burr width and the loss gap.
-_N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR = 12, 8, 8, 10
+# SensorParams without its seed, then the step, the burr width and the loss gap, then
+# the tool's Mount.
+_N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR, _N_MOUNT = 12, 8, 8, 10, 3
 assert (len(ArmParams._fields), len(ContactParams._fields), len(Surface._fields),
-        len(SensorParams._fields)) == (_N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR + 2)
+        len(SensorParams._fields), len(Mount._fields)) == (
+            _N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR + 2, _N_MOUNT)
 assert SensorParams._fields[-2:] == ("seed", "step")
 
 
 @njit(cache=True)
 def unpack_constants(fp: np.ndarray, seed: int) -> tuple:
-    """(arm, contact, surface, sensor, h, burr width, loss gap) from the flat array."""
+    """(arm, contact, surface, sensor, h, burr width, loss gap, mount) from the flat
+    array."""
     arm = ArmParams(fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8], fp[9],
                     fp[10], fp[11])
     cp = ContactParams(fp[12], fp[13], fp[14], fp[15], fp[16], fp[17], fp[18], fp[19])
     surf = Surface(int(fp[20]), fp[21], fp[22], fp[23], fp[24], fp[25], fp[26], fp[27])
     sp = SensorParams(fp[28], fp[29], fp[30], fp[31], fp[32], fp[33], fp[34], fp[35],
                       fp[36], fp[37], seed, fp[38])
-    return arm, cp, surf, sp, fp[39], fp[40], fp[41]
+    return arm, cp, surf, sp, fp[39], fp[40], fp[41], Mount(fp[42], fp[43], fp[44])
 
 
 @njit(cache=True, nogil=True)
@@ -51,7 +55,7 @@ def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
     the ring). Returns (saturated steps, touches, losses). It releases the GIL (the
     longest kernel of a tick): under the inline clock the recorder's writer thread
     compresses and writes meanwhile, not all at close."""
-    arm, cp, surf, sp, h, burr_w, gap = unpack_constants(fp, seed)
+    arm, cp, surf, sp, h, burr_w, gap, mt = unpack_constants(fp, seed)
     n = out.shape[0]
     sat = 0
     a1, a2 = tau_a[0], tau_a[1]
@@ -62,7 +66,7 @@ def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
     if not (abs(b1) <= arm.tau_max1 and abs(b2) <= arm.tau_max2):
         sat += n - n_a
         b1, b2 = saturate(b1, b2, arm)
-    advance(state, np.array([a1, a2]), np.array([b1, b2]), n_a, step0, h, arm, cp, surf,
+    advance(state, np.array([a1, a2]), np.array([b1, b2]), n_a, step0, h, arm, cp, surf, mt,
             burr_pos, burr_h, burr_w, out)
     truth_rows(out, truth)
     nt, nl = _track(out[:, T], out[:, PEN], gap, mon_state, touches, losses)
@@ -81,11 +85,13 @@ class Plant:
         self.arm: ArmParams = arm_params(cfg)
         self.contact = contact_params(cfg, tangential)
         self.surface = true_surface(cfg)
+        self.mount = mount_params(cfg)
         rng = np.random.default_rng([int(seed), 0xB0B])
         self.burr_pos, self.burr_h, self.burr_w = burrs(cfg, rng)
         self.h: float = cfg["plant"]["integration"]["step_s"]
         qd0 = np.zeros(2) if qd0 is None else qd0
-        self.state = np.array([q0[0], q0[1], qd0[0], qd0[1]], dtype=float)
+        # (q1, q2, qd1, qd2, s, sd): the joints, then the tool's mount deflection (at rest)
+        self.state = np.array([q0[0], q0[1], qd0[0], qd0[1], 0.0, 0.0], dtype=float)
         self.steps = 0
         self.front_end = AnalogFrontEnd(cfg, seed)
         self.monitor = ContactMonitor(cfg["plant"]["contact"]["loss_gap_m"])
@@ -98,7 +104,7 @@ class Plant:
         fe = self.front_end
         self._constants = np.array(
             [*self.arm, *self.contact, *self.surface, *fe.params[:_N_SENSOR], fe.params.step,
-             self.h, self.burr_w, self.monitor.gap], dtype=float)
+             self.h, self.burr_w, self.monitor.gap, *self.mount], dtype=float)
         self._seed = fe.params.seed
         self._touches, self._losses = np.empty(0), np.empty(0)  # the kernel's event buffers
         self.last_truth = np.empty(0, TRUTH)  # the last chunk's steps as truth telemetry rows
@@ -106,8 +112,7 @@ class Plant:
     def record(self) -> np.ndarray:
         """The plant's record (columns of plant.dynamics) at the current instant, (1, w)."""
         row = np.empty((1, RECORD_WIDTH))
-        q1, q2, qd1, qd2 = (float(x) for x in self.state)
-        write_record(q1, q2, qd1, qd2, self.t, self.arm, self.contact, self.surface,
+        write_record(self.state, self.t, self.arm, self.contact, self.surface, self.mount,
                      self.burr_pos, self.burr_h, self.burr_w, row[0])
         return row
 
@@ -122,7 +127,7 @@ class Plant:
 
     @property
     def qd(self) -> np.ndarray:
-        return self.state[2:].copy()
+        return self.state[2:4].copy()
 
     def advance(self, tau: np.ndarray, n_steps: int, tau_next: np.ndarray | None = None,
                 n_first: int | None = None, lines: np.ndarray | None = None) -> np.ndarray:

@@ -19,7 +19,8 @@ import numpy as np
 from numba import njit
 
 from plant.contact import ContactParams, contact_force
-from shared.arm import ArmParams, friction_terms, jacobian_terms, tip_terms
+from plant.mount import Mount
+from shared.arm import ArmParams, friction_terms
 from shared.records import PLANT_STEP
 from shared.surface import Surface, surface_frame
 
@@ -30,13 +31,15 @@ assert PLANT_STEP.names == ("t", "q1", "q2", "qd1", "qd2", "fx", "fy", "f_n", "f
 
 
 @njit(cache=True, inline="always")
-def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
-           arm: ArmParams, cp: ContactParams, surf: Surface,
+def _point(q1: float, q2: float, qd1: float, qd2: float, s: float, sd: float, tau1: float,
+           tau2: float, t: float, arm: ArmParams, cp: ContactParams, surf: Surface, mt: Mount,
            bpos: np.ndarray, bh: np.ndarray, bw: float, reach: float = math.inf) -> tuple:
-    """Everything at one state: (qdd1, qdd2, fx, fy, f_n, f_t, pen, J11, J12, J21, J22, x,
-    y, cos q2). The end of one step is the start of the next: one evaluation gives the
-    step's record, the next step's first RK4 stage and its substep count. reach: as in
-    contact_force (the RK4 stages need the force, not the exact penetration)."""
+    """Everything at one state: (qdd1, qdd2, sdd, fx, fy, f_n, f_t, pen, J11, J12, J21,
+    J22, x, y, cos q2). (fx, fy) is the force the arm feels through the sensor; f_n, f_t
+    and pen are the contact's, at the tool's tip. The end of one step is the start of the
+    next: one evaluation gives the step's record, the next step's first RK4 stage and its
+    substep count. reach: as in contact_force (the RK4 stages need the force, not the
+    exact penetration)."""
     # The arm's terms written out with shared trigonometry (this is the inner loop);
     # shared.arm holds the same formulas term by term and the tests compare them.
     s1, c1 = math.sin(q1), math.cos(q1)
@@ -50,127 +53,172 @@ def _point(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: floa
     j21, j22 = arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12
     x, y = arm.l1 * c1 + arm.l2 * c12, arm.l1 * s1 + arm.l2 * s12
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
-    fx, fy, fn, ft, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw, reach)
+    nx = ny = fm = v1 = v2 = ncc = 0.0
+    if mt.mass > 0.0:
+        # The tool (plant.mount) sits s deeper along -n than the arm's tip; the contact
+        # acts on it, the arm feels the mount's force and the tangential contact force.
+        _, nx, ny, _, _, _ = surface_frame(x, y, surf)
+        fx, fy, fn, ft, pen = contact_force(x - s * nx, y - s * ny, vx - sd * nx,
+                                            vy - sd * ny, t, surf, cp, bpos, bh, bw, reach)
+        fm = mt.stiffness * s + mt.damping * sd
+        fx, fy = fx - (fn + fm) * nx, fy - (fn + fm) * ny
+    else:
+        fx, fy, fn, ft, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw, reach)
     f1, f2 = friction_terms(qd1, qd2, arm)
     # M qdd = tau + friction + J^T F - C qd, with C = [[-qd2 h, -(qd1+qd2) h], [qd1 h, 0]]
     r1 = tau1 + f1 + j11 * fx + j21 * fy + hs * (qd2 * qd1 + (qd1 + qd2) * qd2)
     r2 = tau2 + f2 + j12 * fx + j22 * fy - hs * qd1 * qd1
+    sdd = 0.0
+    if mt.mass > 0.0:
+        # beta holds the tool as if rigid: take its normal inertia out of the arm's, and
+        # give the arm the tool's share of the tip's centripetal acceleration along n
+        v1, v2 = j11 * nx + j21 * ny, j12 * nx + j22 * ny  # J^T n
+        w = qd1 + qd2
+        ncc = -(nx * (arm.l1 * c1 * qd1 * qd1 + arm.l2 * c12 * w * w)
+                + ny * (arm.l1 * s1 * qd1 * qd1 + arm.l2 * s12 * w * w))  # n . Jdot qd
+        r1 += mt.mass * v1 * ncc
+        r2 += mt.mass * v2 * ncc
+        m11 -= mt.mass * v1 * v1
+        m12 -= mt.mass * v1 * v2
+        m22 -= mt.mass * v2 * v2
     det = m11 * m22 - m12 * m12
-    return ((m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det, fx, fy, fn, ft, pen,
-            j11, j12, j21, j22, x, y, c2)
+    qdd1, qdd2 = (m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    if mt.mass > 0.0:
+        # the tool along the depth (-n): m (s'' - a_n) = -(mount + contact)
+        sdd = v1 * qdd1 + v2 * qdd2 + ncc - (fm + fn) / mt.mass
+    return (qdd1, qdd2, sdd, fx, fy, fn, ft, pen, j11, j12, j21, j22, x, y, c2)
 
 
 @njit(cache=True, inline="always")
-def _rhs(q1: float, q2: float, qd1: float, qd2: float, tau1: float, tau2: float, t: float,
-         arm: ArmParams, cp: ContactParams, surf: Surface,
+def _rhs(q1: float, q2: float, qd1: float, qd2: float, s: float, sd: float, tau1: float,
+         tau2: float, t: float, arm: ArmParams, cp: ContactParams, surf: Surface, mt: Mount,
          bpos: np.ndarray, bh: np.ndarray, bw: float, reach: float) -> tuple:
-    p = _point(q1, q2, qd1, qd2, tau1, tau2, t, arm, cp, surf, bpos, bh, bw, reach)
-    return qd1, qd2, p[0], p[1]
+    p = _point(q1, q2, qd1, qd2, s, sd, tau1, tau2, t, arm, cp, surf, mt, bpos, bh, bw, reach)
+    return qd1, qd2, sd, p[0], p[1], p[2]
 
 
 @njit(cache=True, inline="always")
-def _rk4(q1: float, q2: float, qd1: float, qd2: float, a3: float, a4: float, tau1: float,
-         tau2: float, t: float, h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
-         bpos: np.ndarray, bh: np.ndarray, bw: float, reach: float) -> tuple:
-    """One RK4 step from (q, qd) at t, given the accelerations (a3, a4) there."""
-    a1, a2 = qd1, qd2
-    b1, b2, b3, b4 = _rhs(q1 + 0.5 * h * a1, q2 + 0.5 * h * a2, qd1 + 0.5 * h * a3,
-                          qd2 + 0.5 * h * a4, tau1, tau2, t + 0.5 * h,
-                          arm, cp, surf, bpos, bh, bw, reach)
-    c1, c2, c3, c4 = _rhs(q1 + 0.5 * h * b1, q2 + 0.5 * h * b2, qd1 + 0.5 * h * b3,
-                          qd2 + 0.5 * h * b4, tau1, tau2, t + 0.5 * h,
-                          arm, cp, surf, bpos, bh, bw, reach)
-    d1, d2, d3, d4 = _rhs(q1 + h * c1, q2 + h * c2, qd1 + h * c3, qd2 + h * c4,
-                          tau1, tau2, t + h, arm, cp, surf, bpos, bh, bw, reach)
-    return (q1 + h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
-            q2 + h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
-            qd1 + h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
-            qd2 + h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4))
+def _rk4(x: tuple, a: tuple, tau1: float, tau2: float, t: float, h: float, arm: ArmParams,
+         cp: ContactParams, surf: Surface, mt: Mount, bpos: np.ndarray, bh: np.ndarray,
+         bw: float, reach: float) -> tuple:
+    """One RK4 step from the state x = (q1, q2, s, qd1, qd2, sd) at t, given its
+    accelerations a = (qdd1, qdd2, sdd) there."""
+    q1, q2, s, qd1, qd2, sd = x
+    k1 = (qd1, qd2, sd, a[0], a[1], a[2])
+    hh = 0.5 * h
+    k2 = _rhs(q1 + hh * k1[0], q2 + hh * k1[1], qd1 + hh * k1[3], qd2 + hh * k1[4],
+              s + hh * k1[2], sd + hh * k1[5], tau1, tau2, t + hh,
+              arm, cp, surf, mt, bpos, bh, bw, reach)
+    k3 = _rhs(q1 + hh * k2[0], q2 + hh * k2[1], qd1 + hh * k2[3], qd2 + hh * k2[4],
+              s + hh * k2[2], sd + hh * k2[5], tau1, tau2, t + hh,
+              arm, cp, surf, mt, bpos, bh, bw, reach)
+    k4 = _rhs(q1 + h * k3[0], q2 + h * k3[1], qd1 + h * k3[3], qd2 + h * k3[4],
+              s + h * k3[2], sd + h * k3[5], tau1, tau2, t + h,
+              arm, cp, surf, mt, bpos, bh, bw, reach)
+    w = h / 6.0
+    return (q1 + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            q2 + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            s + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            qd1 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            qd2 + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            sd + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
 
 
 @njit(cache=True)
 def _substeps(j11: float, j12: float, j21: float, j22: float, x: float, y: float, c2: float,
-              qd1: float, qd2: float, pen: float, h: float, arm: ArmParams,
-              cp: ContactParams, surf: Surface) -> int:
+              qd1: float, qd2: float, sd: float, pen: float, h: float, arm: ArmParams,
+              cp: ContactParams, surf: Surface, mt: Mount) -> int:
     """How many RK4 substeps the contact's local stiffness needs for a step starting at
-    a state with Jacobian J, tip (x, y), cos q2 (all from _point), velocity qd and
-    penetration pen."""
+    a state with Jacobian J, tip (x, y), cos q2 (all from _point), velocity qd, mount
+    rate sd and penetration pen."""
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
-    speed = math.hypot(vx, vy)
+    speed = math.hypot(vx, vy) + abs(sd)
+    # the mount alone: its own mode, in or out of contact
+    mount_rate = (math.sqrt(mt.stiffness / mt.mass) + mt.damping / mt.mass
+                  if mt.mass > 0.0 else 0.0)
     if pen + h * speed <= 0.0:
-        return 1
+        return max(1, min(4096, int(math.ceil(h * mount_rate))))
     d = max(pen, 0.0) + h * speed  # the deepest the tip can be by the end of the step
-    # the tip's effective mass along the normal here, 1 / (n^T J M^-1 J^T n)
-    _, nx, ny, _, _, _ = surface_frame(x, y, surf)
-    m11, m12, m22 = arm.p1 + 2.0 * arm.p3 * c2, arm.p2 + arm.p3 * c2, arm.p2
-    det = m11 * m22 - m12 * m12
-    v1, v2 = j11 * nx + j21 * ny, j12 * nx + j22 * ny  # J^T n
-    m_n = det / (m22 * v1 * v1 - 2.0 * m12 * v1 * v2 + m11 * v2 * v2)
     # local spring rate and damping of the Hunt-Crossley force at that depth and speed
     k_loc = cp.stiffness * cp.exponent * d ** (cp.exponent - 1.0) * (1.0 + cp.damping * speed)
     b_loc = cp.stiffness * cp.damping * d**cp.exponent
-    rate = math.sqrt(k_loc / m_n) + b_loc / m_n
+    if mt.mass > 0.0:
+        # the contact acts on the tool, which the mount holds in parallel
+        rate = (math.sqrt((k_loc + mt.stiffness) / mt.mass)
+                + (b_loc + mt.damping) / mt.mass)
+    else:
+        # the tip's effective mass along the normal here, 1 / (n^T J M^-1 J^T n)
+        _, nx, ny, _, _, _ = surface_frame(x, y, surf)
+        m11, m12, m22 = arm.p1 + 2.0 * arm.p3 * c2, arm.p2 + arm.p3 * c2, arm.p2
+        det = m11 * m22 - m12 * m12
+        v1, v2 = j11 * nx + j21 * ny, j12 * nx + j22 * ny  # J^T n
+        m_n = det / (m22 * v1 * v1 - 2.0 * m12 * v1 * v2 + m11 * v2 * v2)
+        rate = math.sqrt(k_loc / m_n) + b_loc / m_n
     return max(1, min(4096, int(math.ceil(h * rate))))
 
 
 @njit(cache=True)
-def write_record(q1: float, q2: float, qd1: float, qd2: float, t: float,
-                 arm: ArmParams, cp: ContactParams, surf: Surface,
-                 bpos: np.ndarray, bh: np.ndarray, bw: float, row: np.ndarray) -> None:
-    """One record (columns T..PEN) of the plant at state (q, qd) and time t."""
-    j11, j12, j21, j22 = jacobian_terms(q1, q2, arm.l1, arm.l2)
-    x, y = tip_terms(q1, q2, arm.l1, arm.l2)
-    fx, fy, fn, ft, pen = contact_force(x, y, j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2,
-                                        t, surf, cp, bpos, bh, bw)
+def write_record(state: np.ndarray, t: float, arm: ArmParams, cp: ContactParams,
+                 surf: Surface, mt: Mount, bpos: np.ndarray, bh: np.ndarray, bw: float,
+                 row: np.ndarray) -> None:
+    """One record (columns T..PEN) of the plant at state (q1, q2, qd1, qd2, s, sd) and
+    time t."""
+    q1, q2, qd1, qd2 = state[0], state[1], state[2], state[3]
+    p = _point(q1, q2, qd1, qd2, state[4], state[5], 0.0, 0.0, t, arm, cp, surf, mt,
+               bpos, bh, bw)
     row[0], row[1], row[2], row[3], row[4] = t, q1, q2, qd1, qd2
-    row[5], row[6], row[7], row[8], row[9] = fx, fy, fn, ft, pen
+    row[5], row[6], row[7], row[8], row[9] = p[3], p[4], p[5], p[6], p[7]
 
 
 @njit(cache=True)
 def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, step0: int,
-            h: float, arm: ArmParams, cp: ContactParams, surf: Surface,
+            h: float, arm: ArmParams, cp: ContactParams, surf: Surface, mt: Mount,
             bpos: np.ndarray, bh: np.ndarray, bw: float, out: np.ndarray) -> None:
-    """Integrate len(out) steps from state (q1, q2, qd1, qd2) at step index step0, the
-    first n_a under torque tau_a and the rest under tau_b (both already saturated: the
+    """Integrate len(out) steps from state (q1, q2, qd1, qd2, s, sd) at step index step0,
+    the first n_a under torque tau_a and the rest under tau_b (both already saturated: the
     servo's new output lands mid-chunk), updating state in place and writing one record
     per step, taken at the step's end. Times are whole steps, so they never drift."""
-    q1, q2, qd1, qd2 = state[0], state[1], state[2], state[3]
+    q1, q2, qd1, qd2, s, sd = state[0], state[1], state[2], state[3], state[4], state[5]
     tau1, tau2 = (tau_a[0], tau_a[1]) if n_a > 0 else (tau_b[0], tau_b[1])
     # the most burrs (even overlapping) and runout add to the penetration: the RK4 stages
     # of a tip further out skip them, with the same (zero) force
     reach = abs(cp.runout)
     for i in range(bh.shape[0]):
         reach += abs(bh[i])
-    p = _point(q1, q2, qd1, qd2, tau1, tau2, step0 * h, arm, cp, surf, bpos, bh, bw)
+    p = _point(q1, q2, qd1, qd2, s, sd, tau1, tau2, step0 * h, arm, cp, surf, mt,
+               bpos, bh, bw)
     for k in range(out.shape[0]):
         t = (step0 + k) * h
         # Deep, fast penetration makes the contact (spring and Hunt-Crossley damping)
-        # stiffer than one step can follow: split the step so h_sub * (omega + b/m_n) <= 1
-        # with m_n the tip's effective mass along the normal, well inside RK4's stability
-        # region. In ordinary contact this is one substep: the fixed step's results.
-        n_sub = _substeps(p[7], p[8], p[9], p[10], p[11], p[12], p[13], qd1, qd2, p[6], h,
-                          arm, cp, surf)
+        # stiffer than one step can follow: split the step so h_sub * (omega + b/m) <= 1
+        # with m the mass the contact moves (the tool's, or the tip's effective mass
+        # along the normal), well inside RK4's stability region. In ordinary contact
+        # this is one substep: the fixed step's results.
+        n_sub = _substeps(p[8], p[9], p[10], p[11], p[12], p[13], p[14], qd1, qd2, sd, p[7],
+                          h, arm, cp, surf, mt)
         hs = h / n_sub
         for j in range(n_sub):
             ts = t + j * hs
             if j == 0:
-                a3, a4 = p[0], p[1]  # the step's start, evaluated at the last one's end
+                acc = (p[0], p[1], p[2])  # the step's start, evaluated at the last one's end
             else:
-                _, _, a3, a4 = _rhs(q1, q2, qd1, qd2, tau1, tau2, ts, arm, cp, surf,
-                                    bpos, bh, bw, reach)
-            q1, q2, qd1, qd2 = _rk4(q1, q2, qd1, qd2, a3, a4, tau1, tau2, ts, hs, arm, cp,
-                                    surf, bpos, bh, bw, reach)
+                r = _rhs(q1, q2, qd1, qd2, s, sd, tau1, tau2, ts, arm, cp, surf, mt,
+                         bpos, bh, bw, reach)
+                acc = (r[3], r[4], r[5])
+            q1, q2, s, qd1, qd2, sd = _rk4((q1, q2, s, qd1, qd2, sd), acc, tau1, tau2, ts, hs,
+                                           arm, cp, surf, mt, bpos, bh, bw, reach)
         # the next step's torque: its start is evaluated now, with this step's record
         if k + 1 < n_a:
             tau1, tau2 = tau_a[0], tau_a[1]
         else:
             tau1, tau2 = tau_b[0], tau_b[1]
         t_end = (step0 + k + 1) * h
-        p = _point(q1, q2, qd1, qd2, tau1, tau2, t_end, arm, cp, surf, bpos, bh, bw)
+        p = _point(q1, q2, qd1, qd2, s, sd, tau1, tau2, t_end, arm, cp, surf, mt,
+                   bpos, bh, bw)
         row = out[k]
         row[0], row[1], row[2], row[3], row[4] = t_end, q1, q2, qd1, qd2
-        row[5], row[6], row[7], row[8], row[9] = p[2], p[3], p[4], p[5], p[6]
-    state[0], state[1], state[2], state[3] = q1, q2, qd1, qd2
+        row[5], row[6], row[7], row[8], row[9] = p[3], p[4], p[5], p[6], p[7]
+    state[0], state[1], state[2], state[3], state[4], state[5] = q1, q2, qd1, qd2, s, sd
 
 
 @njit(cache=True)

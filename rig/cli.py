@@ -288,6 +288,7 @@ _COLUMNS = (
     ("v_t_after_ideal", "v_t+ ideal", "{:+.4f}"), ("impulse_n", "I_n N s", "{:.4f}"),
     ("impulse_ratio", "|I_t|/I_n", "{:.3f}"), ("energy_drop_ratio", "dK/K-", "{:+.3f}"),
     ("bounces", "bounces", "{}"), ("peak_force_N", "peak N", "{:.0f}"),
+    ("observed_peak_force_N", "read N", "{:.0f}"),
 )
 
 
@@ -330,6 +331,8 @@ _RUN_ROWS = (
     ("first_contact_s", "first contact", "{:.4f} s"), ("switch_s", "switch", "{:.4f} s"),
     ("switching_delay_s", "switching delay", "{:.4f} s"),
     ("peak_normal_force_N", "peak normal force", "{:.1f} N"), ("rebounds", "rebounds", "{}"),
+    ("observed_peak_normal_force_N", "peak force read", "{:.1f} N"),
+    ("observed_rebounds", "rebounds read", "{}"),
     ("force_rise_time_s", "force rise time", "{:.3f} s"),
     ("force_overshoot_pct", "force overshoot", "{:.1f} %"),
     ("force_error_rms_N", "force error RMS", "{:.2f} N"),

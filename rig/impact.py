@@ -18,8 +18,11 @@ from collections.abc import Callable, Iterable
 
 import numpy as np
 
+from force_dsp.adc import Adc
+from force_dsp.core import ForceDspCore, sample_times_ns
 from plant.core import Plant
 from plant.dynamics import FN, FT, FX, FY, PEN, Q1, Q2, QD1, QD2, RECORD_WIDTH
+from shared.analog import AnalogLines
 from shared.arm import friction_terms, inverse_kinematics, jacobian, kinetic_energy, tip_mobility
 from shared.surface import frame, wall
 
@@ -28,7 +31,7 @@ FIELDS = (
     "v_t_after_ideal", "v_t_jump", "v_t_jump_ideal", "tHn", "restitution", "impulse_n",
     "impulse_t", "impulse_ratio", "kinetic_energy_before", "kinetic_energy_after",
     "work_contact", "work_joint_friction",
-    "energy_drop_ratio", "bounces", "peak_force_N",
+    "energy_drop_ratio", "bounces", "peak_force_N", "observed_peak_force_N",
     "contact_duration_s",
 )
 
@@ -43,6 +46,23 @@ def _study_config(cfg: dict) -> dict:
     c["plant"]["contact"]["surface"] = "wall"
     c["plant"]["tool"]["running"] = False
     return c
+
+
+def sensor_peak_N(cfg: dict, lines: np.ndarray, h: float) -> float:
+    """The largest force (in the sensor's plane) the force DSP reads from the plant's
+    analog lines (ANALOG rows from t = 0, in step order) at its own rate: what its
+    safety check sees. The bias is the first sample's (the tool is then in free air)."""
+    c = copy.deepcopy(cfg)
+    c["force_dsp"]["filter"], c["force_dsp"]["sync_with_servo"] = "none", False
+    core, adc = ForceDspCore(c), Adc.from_config(c)
+    ring = AnalogLines(h, lines.size + 2)
+    ring.append_lines(lines)
+    times = sample_times_ns(c, 0, int(lines["step"][-1]) * int(round(h * 1e9)))
+    first = ring.sample(times[:1] * 1e-9)
+    counts, _ = adc.convert_many(first[:, :6])
+    core.bias_v, core.bias_temp = counts[0] * core.lsb, float(first[0, 6])
+    recs = core.sample_and_process(ring, adc, times[1:])
+    return float(np.max(np.hypot(recs["wrench"][:, 0], recs["wrench"][:, 1])))
 
 
 def run_impact(cfg: dict, speed: float, angle_deg: float, elbow: str) -> dict:
@@ -67,15 +87,17 @@ def run_impact(cfg: dict, speed: float, angle_deg: float, elbow: str) -> dict:
     qd0 = np.linalg.solve(jacobian(q0, l1, l2), speed * u)
 
     plant = Plant(c, c["run"]["seed"], q0, qd0, tangential=-study["friction_coefficient"])
+    lines0 = plant.front_end.last_lines.copy()
     zero = np.zeros(2)
     h = plant.h
     # Free flight to the wall (torques already cut), then the watch window.
     t_flight = 4.0 * study["cut_distance_m"] / (speed * math.sin(theta)) + 0.01
     start = np.zeros((1, RECORD_WIDTH))
-    start[0, [Q1, Q2, QD1, QD2]] = plant.state
+    start[0, [Q1, Q2, QD1, QD2]] = plant.state[:4]
     start[0, PEN] = -study["cut_distance_m"]
     n_steps = int(math.ceil((t_flight + study["window_s"]) / h))
     rec = np.vstack((start, plant.advance(zero, n_steps)))
+    lines = np.concatenate((lines0, plant.front_end.last_lines))
     touch = np.flatnonzero(rec[:, PEN] > 0.0)
     if touch.size == 0:
         raise ImpactError(
@@ -125,6 +147,7 @@ def run_impact(cfg: dict, speed: float, angle_deg: float, elbow: str) -> dict:
         "energy_drop_ratio": (k_plus - k_minus) / k_minus,
         "bounces": plant.monitor.rebounds,
         "peak_force_N": float(np.max(rec[k0:, FN])),
+        "observed_peak_force_N": sensor_peak_N(c, lines, h),
         "contact_duration_s": (k1 - k0 + 1) * h,
     }
 
