@@ -65,6 +65,7 @@ def _lagrange():
     return (sp.lambdify(args, M.subs(vals), "numpy"), sp.lambdify(args, Cqd.subs(vals), "numpy"))
 
 
+@pytest.mark.slow
 def test_dynamics_match_independent_lagrange_derivation():
     M_ref, Cqd_ref = _lagrange()
     for q, qd in STATES:

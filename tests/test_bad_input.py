@@ -334,6 +334,7 @@ def test_malformed_input_is_one_line_and_exit_2(argv, needles, tmp_path, capsys)
     (["bench", "modes", "--force-rates", "1,abc"], "--force-rates"),
     (["report", "/nonexistent"], "/nonexistent"),
 ])
+@pytest.mark.slow
 def test_end_to_end_no_traceback(args, needle, tmp_path):
     argv, _ = _materialise(args, tmp_path)
     out = tmp_path / "out"

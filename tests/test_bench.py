@@ -71,6 +71,7 @@ def test_a_block_average_pays_for_holding_its_block_and_a_sliding_one_does_not()
     assert np.allclose(d3, 3.5 * 0.5 * MS + 2.5 * MS)
 
 
+@pytest.mark.slow
 def test_bench_modes_runs_every_mode_and_writes_its_table_csv_json_and_pictures(tmp_path):
     r = run_rig("bench", "modes", "--contacts", "1", "--clock", "inline", "--out",
                 str(tmp_path), "--json", timeout=300)
@@ -93,6 +94,7 @@ def test_bench_modes_runs_every_mode_and_writes_its_table_csv_json_and_pictures(
     assert "| mode |" in (tmp_path / "modes.md").read_text()
 
 
+@pytest.mark.slow
 def test_bench_modes_at_several_force_rates_runs_modes_2_4_5_at_each():
     rows = bench.mode_rows(bench.bench_modes(_inline, 1, 3, [1000.0, 3000.0],
                                              ["run.duration_s=3.8"]))
@@ -107,6 +109,7 @@ def _inline(cfg: dict) -> tuple[dict, dict]:
     return run_inline(cfg, None)
 
 
+@pytest.mark.slow
 def test_bench_transition_runs_both_controls_over_every_zeta_and_speed(tmp_path):
     r = run_rig("bench", "transition", "--clock", "inline", "--set", "run.duration_s=4.0",
                 "--out", str(tmp_path), timeout=300)

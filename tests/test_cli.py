@@ -49,6 +49,7 @@ def test_bad_config_file_names_file_and_key(tmp_path):
     assert r.returncode == 2 and str(p) in r.stderr and "plant.contact.stiffness" in r.stderr
 
 
+@pytest.mark.slow
 def test_impact_json_single_and_sweep():
     r = run_rig("impact", "--speed", "0.1", "--angle", "60", "--elbow", "down", "--json")
     assert r.returncode == 0, r.stderr
@@ -66,6 +67,7 @@ def test_impact_json_single_and_sweep():
         (45.0, "up"), (90.0, "up"), (45.0, "down"), (90.0, "down")}
 
 
+@pytest.mark.slow
 def test_impact_table_has_a_row_per_case():
     r = run_rig("impact", "--sweep", "--set", "impact.speeds_mps=[0.2]")
     assert r.returncode == 0, r.stderr

@@ -91,6 +91,7 @@ def _cycle_errors(experiment: str) -> tuple[list[float], np.ndarray]:
 
 
 @pytest.mark.parametrize("motion", [1, 2])
+@pytest.mark.slow
 def test_adaptive_control_learns_free_motion(motion):
     adaptive, _ = _cycle_errors(f"free-motion-{motion}")
     exact, _ = _cycle_errors(f"free-motion-{motion}-ct-exact")
@@ -200,6 +201,7 @@ def _relative_errors(*overrides: str) -> tuple[np.ndarray, np.ndarray]:
     return out[0], out[1]
 
 
+@pytest.mark.slow
 def test_parameter_estimates_converge_better_on_motion_2():
     # after 8 cycles, relative errors of (p1, p2, p3): motion 1 (3.3, 22.4, 10.7) %,
     # motion 2 (5.5, 14.3, 11.4) %; without joint friction (2.1, 17.5, 23.6) % against

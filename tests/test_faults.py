@@ -66,6 +66,7 @@ def _faulted_run(cfg: dict, tmp_path, process: str) -> tuple[RigFaultError, dict
 
 @pytest.mark.parametrize("point", list(POINTS))
 @pytest.mark.parametrize("process", PROCESSORS)
+@pytest.mark.slow
 def test_kill_9_of_any_processor_at_any_point_ends_safe_and_clean(process, point, tmp_path):
     at = POINTS[point]
     err, msgs, took = _faulted_run(_cfg(_inject(f"{process}:kill@{at}")), tmp_path, process)
@@ -87,6 +88,7 @@ def test_kill_9_of_any_processor_at_any_point_ends_safe_and_clean(process, point
 
 
 @pytest.mark.parametrize("process", PROCESSORS)
+@pytest.mark.slow
 def test_a_stopped_processor_is_detected_and_handled_like_a_dead_one(process, tmp_path):
     cfg = _cfg(_inject(f"{process}:stop@1.0"), "run.watchdog_s=1.0", "run.dsp_watchdog_s=0.6")
     err, msgs, _ = _faulted_run(cfg, tmp_path, process)
@@ -100,6 +102,7 @@ def test_a_stopped_processor_is_detected_and_handled_like_a_dead_one(process, tm
                    if m["kind"] == "fault")
 
 
+@pytest.mark.slow
 def test_under_the_wall_clock_a_stopped_plant_is_named_not_the_dsp_waiting_for_it(tmp_path):
     # the force DSP waits for the plant's lines, beating: the host's executive must not
     # call it silent, and the launcher's watchdog names the plant. (On the frozen joints
@@ -165,6 +168,7 @@ def test_force_over_the_sensor_safety_limit_trips_at_the_impact(tmp_path):
     ("host:nan@2.0", FAULT_NONFINITE, "non-finite value: force field"),
     ("servo_dsp:nan@2.0", FAULT_NONFINITE, "non-finite value: torque command"),
 ])
+@pytest.mark.slow
 def test_each_interlock_trips_the_safe_stop(event, code, words, tmp_path):
     err, msgs, _ = _faulted_run(_cfg(_inject(event)), tmp_path, "servo_dsp")
     assert words in str(err)
@@ -174,6 +178,7 @@ def test_each_interlock_trips_the_safe_stop(event, code, words, tmp_path):
     assert first <= k * T_S <= first + 2 * T_S
 
 
+@pytest.mark.slow
 def test_ctrl_c_is_an_emergency_stop_through_the_host(tmp_path):
     """The operator's Ctrl-C, as the launcher sees it (KeyboardInterrupt in its loop)."""
     import signal
@@ -196,6 +201,7 @@ def test_ctrl_c_is_an_emergency_stop_through_the_host(tmp_path):
     assert "emergency stop: commanded by the host" in stop["detail"]
 
 
+@pytest.mark.slow
 def test_a_consumer_slowed_down_reports_exactly_the_records_it_lost():
     # mode 2: 4 kHz into a ring of 4096 records; the host sleeps 1.5 s, 6000 records
     cfg = _cfg("run.clock=wall", "run.duration_s=3.5", _inject("host:delay=1.5@1.0"), mode=2)

@@ -62,6 +62,7 @@ def test_a_slow_reader_of_a_small_ring_is_told_exactly_how_many_records_it_lost(
     assert _segments() == before
 
 
+@pytest.mark.slow
 def test_a_short_run_gives_ordered_finite_figures_for_every_transport_and_size():
     before = _segments()
     affinity = os.sched_getaffinity(0)
@@ -95,6 +96,7 @@ def test_a_peer_that_stops_answering_ends_the_run_and_leaves_nothing(monkeypatch
     assert _segments() == before
 
 
+@pytest.mark.slow
 def test_json_has_the_documented_keys_and_a_wall_rig_per_process():
     before = _segments()
     r = run_rig("latency", "--json", "--round-trips", "100", "--throughput-records", "1000",
@@ -122,6 +124,7 @@ def test_json_has_the_documented_keys_and_a_wall_rig_per_process():
         assert r.returncode == 1 and "wall-clock rig faulted" in r.stderr
 
 
+@pytest.mark.slow
 def test_markdown_is_the_default_and_help_says_how_latency_is_measured():
     r = run_rig("latency", "--round-trips", "50", "--throughput-records", "500",
                 "--rig-seconds", "0", timeout=120)

@@ -109,6 +109,7 @@ def test_declared_params_and_telemetry_reach_the_law_and_the_log():
     assert np.all(tick["beta1"] == 0.0)   # one it does not report
 
 
+@pytest.mark.slow
 def test_the_built_in_law_and_filters_reached_by_import_path_give_the_default_run():
     default, _ = run_inline(_cfg(SHORT), None)
     copy, _ = run_inline(_cfg(SHORT, _law("CompleteTaskCopy"),
@@ -123,6 +124,7 @@ def test_the_built_in_law_and_filters_reached_by_import_path_give_the_default_ru
     assert channels_equal(block, block_copy) == []
 
 
+@pytest.mark.slow
 def test_the_example_law_and_filter_give_identical_virtual_and_inline_logs():
     before = _rig_segments()
     cfg = load_config([EXAMPLE], [SHORT])
@@ -140,6 +142,7 @@ def test_the_example_law_and_filter_give_identical_virtual_and_inline_logs():
     assert np.all(_joined(inline, "/host/force_field")["window"] == 33)
 
 
+@pytest.mark.slow
 def test_the_example_runs_under_the_wall_clock():
     # the task squeezed as in tests/test_wall.py, stopped after its first contact
     cfg = load_config([EXAMPLE], ["run.clock=wall", "task.speed=high",
@@ -189,6 +192,7 @@ def test_a_law_that_raises_or_returns_the_wrong_shape_trips_the_safe_stop(name, 
     _assert_safe_stop(tick, [m for _, m in messages["/servo/events"]])
 
 
+@pytest.mark.slow
 def test_a_non_finite_torque_trips_the_safe_stop_in_the_virtual_rig(tmp_path):
     before = _rig_segments()
     for name in ("virtual", "inline"):

@@ -42,6 +42,7 @@ def _png_size(path) -> tuple[int, int]:
     return struct.unpack(">II", data[16:24])
 
 
+@pytest.mark.slow
 def test_rig_report_writes_every_figure_and_an_index_that_shows_them(run_dir):
     r = run_rig("report", str(run_dir), timeout=300)
     assert r.returncode == 0, r.stderr
@@ -62,6 +63,7 @@ def test_rig_report_writes_every_figure_and_an_index_that_shows_them(run_dir):
     assert "predates" not in index  # the config came from the log
 
 
+@pytest.mark.slow
 def test_report_out_flag_and_an_mcap_path(run_dir, tmp_path):
     r = run_rig("report", str(run_dir / "run.mcap"), "--out", str(tmp_path / "rep"),
                 timeout=300)
@@ -70,6 +72,7 @@ def test_report_out_flag_and_an_mcap_path(run_dir, tmp_path):
         [*PNGS, "index.html"])
 
 
+@pytest.mark.slow
 def test_a_run_that_is_not_there_or_not_a_log_is_one_line_and_exit_2(tmp_path):
     r = run_rig("report", str(tmp_path / "nowhere"), timeout=60)
     assert r.returncode == 2
@@ -80,6 +83,7 @@ def test_a_run_that_is_not_there_or_not_a_log_is_one_line_and_exit_2(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and "not a readable run log" in r.stderr
 
 
+@pytest.mark.slow
 def test_every_panel_is_labelled_with_units_and_has_a_legend(run_data):
     from rig.report import FIGURES
 
@@ -111,6 +115,7 @@ def test_the_force_figure_draws_the_set_point_and_the_path_both_walls(run_data):
         assert gap == pytest.approx(run_data.cfg["plant"]["wall"]["zeta_m"] * 1e3)
 
 
+@pytest.mark.slow
 def test_a_log_without_the_config_record_is_rebuilt_from_the_summary(run_dir, tmp_path):
     from rig.recorder import Recorder, read_channels
     from rig.report import load_run, write_report

@@ -66,6 +66,7 @@ def test_mode_3_block_average_kills_the_30_40hz_alias_that_mode_2_passes():
     assert m3["noise_30_40Hz_N"] < 0.2 * m2["noise_30_40Hz_N"]
 
 
+@pytest.mark.slow
 def test_rig_run_writes_a_readable_log_and_the_summary_contract(tmp_path):
     from mcap.reader import make_reader
 
@@ -123,6 +124,7 @@ def _protobuf_class(data: bytes, name: str):  # noqa: ANN202
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(name))
 
 
+@pytest.mark.slow
 def test_same_seed_same_run_other_seed_other_noise():
     a, ta, _ = run(None, None, "task.cycles=1", "run.seed=3")
     b, tb, _ = run(None, None, "task.cycles=1", "run.seed=3", "plant.sensor.tip_offset_m=0.1")

@@ -65,6 +65,7 @@ def test_tool_lines_alias_at_250hz(cfg):
     assert s[np.argmin(abs(f - a2))] > 20 * np.median(s[band])
 
 
+@pytest.mark.slow
 def test_constant_force_reads_back_through_the_adc_within_one_count(cfg):
     cfg["plant"]["sensor"]["noise_v"] = 0.0
     cfg["plant"]["tool"]["running"] = False

@@ -46,6 +46,7 @@ def local(tmp_path_factory):
     return spec, d / "local", r
 
 
+@pytest.mark.slow
 def test_grid_runs_every_point_in_spec_order(local):
     spec, out, r = local
     assert "4 points, 4 done, 0 failed; 4 run now" in r.stdout
@@ -67,6 +68,7 @@ def _rows_of(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_same_table(local, tmp_path):
     import distributed
     spec, out, _ = local
@@ -80,6 +82,7 @@ def test_local_cluster_gives_the_same_table(local, tmp_path):
         (out / "results.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_rerun_skips_done_points_and_runs_only_new_ones(local, tmp_path):
     spec, out, _ = local
     mine = tmp_path / "out"
@@ -99,6 +102,7 @@ def test_rerun_skips_done_points_and_runs_only_new_ones(local, tmp_path):
     assert [row["seed"] for row in _rows(mine)] == ["1", "2", "3"] * 2
 
 
+@pytest.mark.slow
 def test_a_failing_point_is_a_row_and_the_rest_complete(tmp_path):
     spec = tmp_path / "reach.toml"
     spec.write_text('[base]\nclock = "inline"\nrun.duration_s = 1.0\n'
@@ -217,6 +221,7 @@ def test_grid_generators_and_layering(tmp_path):
     assert len({p.id for p in s.points}) == 6
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_a_config_error():
     with pytest.raises(sweep.ConfigError, match="cannot reach the Dask scheduler"):
         sweep.connect("tcp://127.0.0.1:1", timeout_s=1.0)

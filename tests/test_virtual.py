@@ -43,6 +43,7 @@ def _rig_segments() -> list[str]:
 
 
 @pytest.mark.parametrize("mode", [1, 5])
+@pytest.mark.slow
 def test_virtual_multiprocess_run_equals_the_inline_run(mode, tmp_path):
     before = set(_rig_segments())
     cfg = _cfg(mode)
@@ -54,6 +55,7 @@ def test_virtual_multiprocess_run_equals_the_inline_run(mode, tmp_path):
     assert set(_rig_segments()) == before
 
 
+@pytest.mark.slow
 def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
     before = set(_rig_segments())
     killed = []
@@ -75,6 +77,7 @@ def test_a_killed_processor_is_named_and_nothing_leaks(tmp_path):
     assert fault["process"] == "plant" and "exited" in fault["reason"]
 
 
+@pytest.mark.slow
 def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():
     # through the impact (first contact near 3.4 s), which is where the runs could part
     cfg = _cfg(2, "task.cycles=1", "run.seed=11", "run.duration_s=4.5")
@@ -86,6 +89,7 @@ def test_two_virtual_runs_with_one_seed_are_identical_and_another_seed_is_not():
     assert "/force_dsp/records" in channels_equal(a, c)  # the sensor noise changed
 
 
+@pytest.mark.slow
 def test_the_hand_off_trace_shows_the_tick_as_one_chain(tmp_path, monkeypatch):
     from scripts.tick_trace import CHAIN, load, report
 

@@ -74,6 +74,7 @@ def _rig_segments() -> set[str]:
     return set(glob.glob(f"/dev/shm/rig{os.getpid()}_*"))
 
 
+@pytest.mark.slow
 def test_a_short_wall_clock_run_keeps_the_rig_working_and_reports_its_deadlines():
     # mode 2 at 4 kHz, 250 Hz servo, as the 60 s wall run; the complete task in 3 s
     cfg = load_config([CONFIG_DIR / "modes" / "mode2.toml"],
@@ -107,6 +108,7 @@ def test_a_short_wall_clock_run_keeps_the_rig_working_and_reports_its_deadlines(
     assert s["rig_pss_mb"] > 0 and set(s["pss_mb"]) == PROCESSORS | {"launcher"}
 
 
+@pytest.mark.slow
 def test_a_hung_processor_is_named_by_the_watchdog_and_nothing_leaks(tmp_path):
     before = _rig_segments()
     stopped: list[int] = []
@@ -135,6 +137,7 @@ def test_pss_of_a_live_process_is_read_and_of_a_missing_one_is_none():
     assert pss_mib(2**22 + 12345) is None
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(tmp_path):
     import subprocess
     import sys
