@@ -10,12 +10,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from shared.config import CONFIG_DIR, ConfigError, load_config
-from shared.inject import InjectError, parse_injection
-
-
-class UsageError(Exception):
-    """A bad flag or value, already worded for the user."""
+from rig import api
+from rig.api import UsageError, experiments, mode_numbers
+from rig.faults import RigFaultError
+from shared.config import ConfigError, load_config
 
 
 class _Parser(argparse.ArgumentParser):
@@ -221,17 +219,6 @@ def _add_latency_parser(sub: argparse._SubParsersAction) -> None:
                      "of Markdown tables")
 
 
-def experiments() -> list[str]:
-    """Names of the experiments in config/experiments."""
-    return sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.toml"))
-
-
-def mode_numbers() -> list[int]:
-    """Numbers of the integration modes in config/modes."""
-    return sorted(int(p.stem[4:]) for p in (CONFIG_DIR / "modes").glob("mode*.toml")
-                  if p.stem[4:].isdigit())
-
-
 def _positive_int(allow_zero: bool = False):  # noqa: ANN202
     def parse(text: str) -> int:
         try:
@@ -247,38 +234,10 @@ def _positive_int(allow_zero: bool = False):  # noqa: ANN202
 
 
 def run_config(args: argparse.Namespace) -> dict:
-    """The layered config of a `rig run` (also used by the benches)."""
-    files: list[Path] = []
-    if args.experiment is not None:
-        # by name only: "../rig" must not reach a file outside config/experiments
-        if args.experiment not in experiments():
-            raise UsageError(f"rig run: unknown experiment {args.experiment!r}; valid: "
-                             f"{', '.join(experiments())}")
-        files.append(CONFIG_DIR / "experiments" / f"{args.experiment}.toml")
-    if args.mode is not None:
-        if args.mode not in mode_numbers():
-            raise UsageError(f"rig run: unknown mode {args.mode}; valid: "
-                             + ", ".join(map(str, mode_numbers())))
-        files.append(CONFIG_DIR / "modes" / f"mode{args.mode}.toml")
-    files.extend(Path(f) for f in args.config)
-    flags = []
-    flag_keys = (("control", "servo.control", True), ("zeta", "plant.wall.zeta_m", False),
-                 ("speed", "task.speed", True), ("force", "task.force_N", False),
-                 ("force_rate", "force_dsp.rate_hz", False), ("cycles", "task.cycles", False),
-                 ("seed", "run.seed", False), ("clock", "run.clock", True))
-    for attr, key, quoted in flag_keys:
-        v = getattr(args, attr)
-        if v is not None:
-            flag = f"--{attr.replace('_', '-')} {v}"
-            flags.append((flag, f'{key}="{v}"' if quoted else f"{key}={v!r}"))
-    cfg = load_config(files, args.overrides, flags)
-    for text in getattr(args, "inject", None) or ():
-        try:
-            parse_injection(text)
-        except InjectError as e:
-            raise UsageError(f"rig run: {e}") from None
-        cfg["inject"]["events"].append(text)
-    return cfg
+    """The layered config of a `rig run` (rig.api.run_config of its flags)."""
+    return api.run_config(args.experiment, args.mode, args.config, args.overrides,
+                          getattr(args, "inject", None) or (),
+                          **{attr: getattr(args, attr) for attr, _, _ in api.FLAG_KEYS})
 
 
 _COLUMNS = (
@@ -341,52 +300,11 @@ _RUN_ROWS = (
 )
 
 
-def _checked_plan(cfg: dict, who: str) -> float:
-    """Refuse a config whose schedule or trajectory cannot run, before any output folder
-    or process exists; returns the run's length in simulated seconds."""
-    from host.trajectory import TrajectoryError, generate
-    from rig.inline import check_timing, run_ticks
-
-    try:
-        check_timing(cfg)
-        traj = generate(cfg)
-    except (ConfigError, TrajectoryError) as e:
-        raise UsageError(f"{who}: {e}") from None
-    return run_ticks(cfg, len(traj)) * traj.period
-
-
-def _make_out(out: Path, who: str) -> None:
-    """The output folder, or one line saying why it cannot be made (never a traceback)."""
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise UsageError(f"{who}: --out {out}: cannot create the folder: "
-                         f"{e.strerror or e}") from None
+_checked_plan = api.checked_plan
+_make_out = api.make_out
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from host.trajectory import TrajectoryError
-    from rig.inline import run_inline
-    from rig.launcher import RigFaultError, run_processes
-    from rig.summary import summarize
-    from shared.inject import parse_injection
-
-    cfg = run_config(args)
-    end_s = _checked_plan(cfg, "rig run")
-    for text in cfg["inject"]["events"]:
-        inj = parse_injection(text)
-        if inj.at_s > end_s:
-            source = "--inject" if text in args.inject else "inject.events:"
-            raise UsageError(f"rig run: {source} {text!r}: T = {inj.at_s:g} s is after the "
-                             f"run ends ({end_s:g} s simulated), so it would never happen")
-        why = inj.refused_under(cfg["run"]["clock"])
-        if why:
-            source = "--inject" if text in args.inject else "inject.events:"
-            raise UsageError(f"rig run: {source} {text!r}: {why}")
-    clock = cfg["run"]["clock"]
-    runner = run_inline if clock == "inline" else run_processes
-    out = Path(args.out)
-    _make_out(out, "rig run")
     from tqdm import tqdm
 
     with tqdm(total=None, desc="rig", unit="tick", file=sys.stderr, disable=None,
@@ -398,14 +316,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 bar.update(k - bar.n)
 
         try:
-            messages, facts = runner(cfg, out, progress)
-        except TrajectoryError as e:
-            raise UsageError(f"rig run: {e}") from None
+            summary = api.run(args.experiment, args.mode, args.control, args.clock,
+                              args.zeta, args.overrides, args.out, speed=args.speed,
+                              force=args.force, force_rate=args.force_rate,
+                              cycles=args.cycles, seed=args.seed, config=args.config,
+                              inject=args.inject, progress=progress).summary
         except RigFaultError as e:
             print(f"error: rig run: {e}", file=sys.stderr)
             return 1
-    summary = summarize(cfg, messages, facts)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    out = Path(args.out)
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
@@ -437,64 +356,25 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from host.trajectory import TrajectoryError
     from rig import bench
-    from rig.inline import run_inline
-    from rig.launcher import RigFaultError, run_processes
 
-    out = Path(args.out or f"runs/bench-{args.bench}")
-    sets = [*args.overrides, f"run.clock={args.clock}"]
-    # refuse a bad --config or --set, and any run the bench would make that cannot run,
-    # before the first run
+    rates = getattr(args, "force_rates", None)
+    contacts = getattr(args, "contacts", 0)
     if args.bench == "modes":
-        for mode, rate in bench.modes_plan(args.force_rates):
-            at = "" if rate is None else f" at {rate:g} Hz"
-            where = f"rig bench modes: mode {mode}{at}"
-            _checked_plan(bench.mode_config(mode, rate, sets, args.config), where)
-    else:
-        for speed in ("low", "high"):
-            files = [CONFIG_DIR / "experiments" / "wall-transition.toml", *args.config]
-            _checked_plan(load_config(files, [*sets, f"task.speed={speed}"]),
-                          f"rig bench transition: {speed} speed")
-
-    def runner(cfg: dict) -> tuple[dict, dict]:
-        fn = run_inline if cfg["run"]["clock"] == "inline" else run_processes
-        return fn(cfg, None)
-
-    if args.bench == "modes":
-        total = args.contacts * len(bench.modes_plan(args.force_rates))
+        total = contacts * len(bench.modes_plan(rates))
     else:
         total = 2 * 2 * len(bench.TRANSITION_ZETAS_M)
-    _make_out(out, f"rig bench {args.bench}")
     with tqdm(total=total, desc=f"bench {args.bench}", unit="run", file=sys.stderr,
               disable=None, leave=False) as bar:
         try:
-            if args.bench == "modes":
-                results = bench.bench_modes(runner, args.contacts, args.seed, args.force_rates,
-                                            sets, args.config, bar.update)
-                rows = bench.mode_rows(results)
-                table, findings = bench.modes_markdown(rows), bench.mode_findings(rows)
-                from rig.bench_plots import save_mode_plots
-
-                written = save_mode_plots(results, out)
-            else:
-                rows = bench.bench_transition(runner, args.seed, sets, args.config, bar.update)
-                table = bench.transition_markdown(rows)
-                findings = bench.transition_findings(rows)
-                from rig.bench_plots import save_transition_plot
-
-                written = [save_transition_plot(rows, out)]
-        except TrajectoryError as e:  # a contact's own jitter (checked above otherwise)
-            raise UsageError(f"rig bench {args.bench}: {e}") from None
+            res = api.run_bench(args.bench, contacts=contacts, force_rates=rates,
+                                clock=args.clock, seed=args.seed, set=args.overrides,
+                                config=args.config,
+                                out=args.out or f"runs/bench-{args.bench}", tick=bar.update)
         except RigFaultError as e:
             print(f"error: rig bench: {e}", file=sys.stderr)
             return 1
-    name = args.bench
-    (out / f"{name}.json").write_text(json.dumps(rows, indent=2) + "\n")
-    bench.write_csv(rows, out / f"{name}.csv")
-    (out / f"{name}.md").write_text(table + "\n\n" + "\n".join(f"- {f}" for f in findings)
-                                    + "\n")
-    written = [out / f"{name}.json", out / f"{name}.csv", out / f"{name}.md", *written]
+    rows, table, findings, written = res.rows, res.table, res.findings, res.written
     if args.json:
         print(json.dumps(rows, indent=2))
         return 0

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import queue
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -60,6 +61,32 @@ def encode(topic: str, message: dict) -> bytes:
     return encode_json(message)
 
 
+@dataclass(frozen=True)
+class ChannelSchema:
+    """One channel as the log (and the live view) advertises it: its message encoding and
+    its schema, which Foxglove decodes the messages with."""
+
+    topic: str
+    message_encoding: str  # "protobuf" (the batched streams) or "json" (the events)
+    schema_name: str
+    schema_encoding: str  # "protobuf" (a FileDescriptorSet) or "jsonschema"
+    schema: bytes
+
+
+def channel_schemas() -> dict[str, ChannelSchema]:
+    """Every telemetry channel's schema, by topic, as the recorder registers it."""
+    out = {}
+    for ch in CHANNELS:
+        lay = _LAYOUTS[ch.topic]
+        if lay is not None:
+            out[ch.topic] = ChannelSchema(ch.topic, "protobuf", lay.name, "protobuf",
+                                          protolog.schema(lay))
+        else:
+            out[ch.topic] = ChannelSchema(ch.topic, "json", ch.topic, "jsonschema",
+                                          json.dumps(ch.schema()).encode())
+    return out
+
+
 class Recorder:
     """Open with a path (and the run's config, stored as metadata), write(topic, time_ns,
     message), close() (also on error).
@@ -82,18 +109,12 @@ class Recorder:
             self._w.add_metadata(CONFIG_METADATA, {"json": json.dumps(config)})
         self._ids: dict[str, int] = {}
         self._seq: dict[str, int] = {}
-        for ch in CHANNELS:
-            lay = _LAYOUTS[ch.topic]
-            if lay is not None:
-                sid = self._w.register_schema(name=lay.name, encoding="protobuf",
-                                              data=protolog.schema(lay))
-            else:
-                sid = self._w.register_schema(name=ch.topic, encoding="jsonschema",
-                                              data=json.dumps(ch.schema()).encode())
-            self._ids[ch.topic] = self._w.register_channel(
-                topic=ch.topic, message_encoding="json" if lay is None else "protobuf",
-                schema_id=sid)
-            self._seq[ch.topic] = 0
+        for c in channel_schemas().values():
+            sid = self._w.register_schema(name=c.schema_name, encoding=c.schema_encoding,
+                                          data=c.schema)
+            self._ids[c.topic] = self._w.register_channel(
+                topic=c.topic, message_encoding=c.message_encoding, schema_id=sid)
+            self._seq[c.topic] = 0
         self.closed = False
         self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._thread.start()
@@ -174,6 +195,32 @@ def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
             else:
                 msg = orjson.loads(message.data)
             out.setdefault(channel.topic, []).append((message.log_time, msg))
+    return out
+
+
+def read_schemas(path: str | Path) -> dict[str, ChannelSchema]:
+    """The channels a run's MCAP registered, by topic, with their schemas (from the
+    file's summary section; an unfinished log without one is scanned)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        summary = reader.get_summary()
+        if summary is not None:
+            schemas, channels = summary.schemas, summary.channels.values()
+        else:
+            schemas, chans = {}, {}
+            for schema, channel, _ in reader.iter_messages(log_time_order=False):
+                if schema is not None:
+                    schemas[schema.id] = schema
+                chans[channel.id] = channel
+            channels = chans.values()
+    out = {}
+    for ch in channels:
+        sc = schemas.get(ch.schema_id)
+        out[ch.topic] = ChannelSchema(ch.topic, ch.message_encoding,
+                                      sc.name if sc else "", sc.encoding if sc else "",
+                                      bytes(sc.data) if sc else b"")
     return out
 
 

@@ -209,11 +209,16 @@ def load_run(run: str | Path) -> tuple[RunData, Path]:
             raise ReportError(f"{summary_path}: cannot rebuild the run's config ({e})"
                               ) from None
         source = "summary.json"
-    data = RunData(cfg, summary, concat(messages, "/servo/tick"),
+    return run_data(cfg, summary, messages, source), mcap.parent
+
+
+def run_data(cfg: dict, summary: dict | None, messages: dict, source: str = "log") -> RunData:
+    """A run as the figures need it, from its messages by topic (read back from a log, or
+    a run's own in memory: rig.api)."""
+    return RunData(cfg, summary, concat(messages, "/servo/tick"),
                    concat(messages, "/plant/truth"),
                    [m for _, m in messages.get("/plant/events", [])],
                    [m for _, m in messages.get("/servo/events", [])], source)
-    return data, mcap.parent
 
 
 # ---- the shared style ----------------------------------------------------------------
@@ -683,12 +688,18 @@ figcaption {{ font-size: 0.9em; color: #333; }}
 """
 
 
-def write_report(run: str | Path, out: str | Path | None = None,
+def write_report(run: str | Path | RunData, out: str | Path | None = None,
                  on_written: Callable[[Path], None] | None = None) -> list[Path]:
-    """Every figure as a PNG and index.html into out (default RUN/report); returns the
-    paths written, in order, each also passed to on_written as soon as it exists."""
-    data, run_dir = load_run(run)
-    out_dir = Path(out) if out is not None else run_dir / "report"
+    """Every figure as a PNG and index.html into out (default RUN/report; a RunData, a
+    run held in memory, needs out); returns the paths written, in order, each also passed
+    to on_written as soon as it exists."""
+    if isinstance(run, RunData):
+        if out is None:
+            raise ReportError("a run kept in memory has no folder: give the report's out")
+        data, out_dir = run, Path(out)
+    else:
+        data, run_dir = load_run(run)
+        out_dir = Path(out) if out is not None else run_dir / "report"
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:

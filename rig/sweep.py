@@ -23,6 +23,7 @@ import subprocess
 import sys
 import tomllib
 import traceback
+import types
 import uuid
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -678,6 +679,20 @@ def run_sweep(spec: Spec, out: Path, workers: int | None = None,
     return outcome
 
 
+class _CallableModule(types.ModuleType):
+    """rig.sweep is this module and the API's rig.sweep(spec) at once: `import rig.sweep`
+    makes the module the package's attribute `sweep`, so the module is what calls."""
+
+    def __call__(self, spec: str | Path, out: str | Path | None = None,
+                 **kwargs: Any) -> Any:
+        from rig.api import sweep
+
+        return sweep(spec, out, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
+
+
 def _point_main() -> int:
     """`python -m rig.sweep`: run one point given as JSON on stdin ({"cfg", "log_dir"})
     and print its record as JSON (cluster_point's fresh interpreter)."""
@@ -689,3 +704,4 @@ def _point_main() -> int:
 
 if __name__ == "__main__":
     sys.exit(_point_main())
+
