@@ -316,30 +316,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 bar.update(k - bar.n)
 
         try:
-            summary = api.run(args.experiment, args.mode, args.control, args.clock,
+            r = api.run(args.experiment, args.mode, args.control, args.clock,
                               args.zeta, args.overrides, args.out, speed=args.speed,
                               force=args.force, force_rate=args.force_rate,
                               cycles=args.cycles, seed=args.seed, config=args.config,
-                              inject=args.inject, progress=progress).summary
+                              inject=args.inject, progress=progress)
         except RigFaultError as e:
             print(f"error: rig run: {e}", file=sys.stderr)
             return 1
-    out = Path(args.out)
+    out, summary = Path(args.out), r.summary
     if args.json:
         print(json.dumps(summary, indent=2))
         return 0
+    from rig.summary import law_title
+
     d = summary["sample_delay_s"]
-    # the thesis's controller says which control it runs; a plug-in law is named
-    law = summary.get("law") or ""
-    control = (f"{summary['control']} control" if law.startswith("servo_dsp.")
-               else f"law {law}")
-    print(f"{summary['experiment']}: mode {summary['mode']}, {control}, "
+    print(f"{summary['experiment']}: mode {summary['mode']}, {law_title(r.config)}, "
           f"zeta {summary['zeta_m'] * 1e3:.1f} mm, {summary['clock']} clock, "
           f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.2f} s "
           f"(after {summary['startup_s']:.2f} s of start-up)")
     for key, label, fmt in _RUN_ROWS:
         v = summary[key]
         print(f"  {label:<18} {'-' if v is None else fmt.format(v)}")
+    l2 = summary.get("tracking_error_l2")
+    if l2 and r.config["plant"]["contact"]["surface"] == "none":  # free motion: tracking
+        print("  tracking error L2 per cycle (1, 2, ...)")
+        for key, label, scale in (("tip_m", "tip mm s^1/2", 1e3),
+                                  ("q1_rad", "q1 mrad s^1/2", 1e3),
+                                  ("q2_rad", "q2 mrad s^1/2", 1e3)):
+            print(f"    {label:<16} " + " ".join(f"{v * scale:.3f}" for v in l2[key]))
     if d:
         print(f"  {'sample delay':<18} {d['min'] * 1e3:.2f} / {d['p50'] * 1e3:.2f} / "
               f"{d['max'] * 1e3:.2f} ms (min / p50 / max)")

@@ -29,7 +29,7 @@ from matplotlib.figure import Figure  # noqa: E402 - after the backend is chosen
 
 from host.trajectory import generate  # noqa: E402
 from rig.recorder import read_channels, read_config  # noqa: E402
-from rig.summary import concat  # noqa: E402
+from rig.summary import concat, law_title, tracking_error_l2  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
 
@@ -59,14 +59,13 @@ class RunData:
 
     @property
     def title(self) -> str:
-        """experiment, mode, control, zeta: the line every figure is titled with."""
+        """experiment, mode, the law that ran, zeta: the line every figure is titled with."""
         s = self.summary or {}
         run, cfg = self.cfg["run"], self.cfg
         exp = s.get("experiment", run["experiment"])
         mode = s.get("mode", cfg["mode"]["number"])
-        control = s.get("control", cfg["servo"]["control"])
         zeta = s.get("zeta_m", cfg["plant"]["wall"]["zeta_m"])
-        line = f"{exp}, mode {mode}, {control} control"
+        line = f"{exp}, mode {mode}, {law_title(cfg)}"
         if self.surface_kind == "wall":
             line += rf", $\zeta$ = {zeta * 1e3:.1f} mm"
         return line
@@ -480,8 +479,8 @@ def fig_error_l2(run: RunData) -> Figure:
     else:  # no force regulation in this run: the position error alone
         fig, (ap,) = _figure(run, "Error L2 norm per cycle (no constrained law in this run)",
                              1, 1, size=(6.0, 4.2))
-    dp = np.linalg.norm(run.tips("tick") - run.tips("desired"), axis=1) * 1e3
-    cycles, vals = _per_cycle_l2(run, dp, np.ones(dp.size, bool))
+    cycles = np.unique(run.tick["cycle"])
+    vals = [v * 1e3 for v in tracking_error_l2(run.cfg, run.tick)["tip_m"]]
     _bars(ap, cycles, vals, COLORS["desired"], "|tip - desired tip|, whole cycle", "{:.3f}")
     ap.set_ylabel(r"position error L2 [mm s$^{1/2}$]")
     ap.set_title(r"tip position: $\sqrt{\sum |e_p|^2 T_s}$ over the cycle")
@@ -608,7 +607,8 @@ def _fmt(v: object, scale: float = 1.0, fmt: str = "{:.3f}", unit: str = "") -> 
 
 _TABLE = (
     ("experiment", "experiment", 1, "{}", ""), ("mode", "mode", 1, "{}", ""),
-    ("control", "control", 1, "{}", ""), ("clock", "clock", 1, "{}", ""),
+    ("law", "law (import path)", 1, "{}", ""), ("control", "control", 1, "{}", ""),
+    ("clock", "clock", 1, "{}", ""),
     ("zeta_m", "zeta (wall location uncertainty)", 1e3, "{:.2f}", "mm"),
     ("seed", "seed", 1, "{}", ""), ("sim_time_s", "simulated time", 1, "{:.2f}", "s"),
     ("first_contact_s", "first contact", 1, "{:.4f}", "s"),

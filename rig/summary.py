@@ -248,4 +248,40 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "rig_pss_mb": (sum(v for v in facts["pss_mb"].values() if v is not None)
                        if facts.get("pss_mb") else None),
         "touches": len(touches),
+        "tracking_error_l2": tracking_error_l2(cfg, tick),
     }
+
+
+def tracking_error_l2(cfg: dict, tick: dict) -> dict | None:
+    """Per task cycle, the L2 norm sqrt(sum e^2 T_s) of the tracking error (resolver
+    reading minus the servo's desired value, every tick of the cycle): the tip's distance
+    from its desired place (m s^1/2) and each joint's error (rad s^1/2), the figures of
+    the thesis's free-motion tables."""
+    if not tick:
+        return None
+    a, T = cfg["plant"]["arm"], cfg["servo"]["period_s"]
+    e1, e2 = tick["q1"] - tick["q1_d"], tick["q2"] - tick["q2_d"]
+
+    def tip(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+        return np.column_stack((a["l1"] * np.cos(q1) + a["l2"] * np.cos(q1 + q2),
+                                a["l1"] * np.sin(q1) + a["l2"] * np.sin(q1 + q2)))
+
+    ep = np.linalg.norm(tip(tick["q1"], tick["q2"]) - tip(tick["q1_d"], tick["q2_d"]), axis=1)
+    cycles = np.unique(tick["cycle"])
+
+    def per_cycle(e: np.ndarray) -> list[float]:
+        return [math.sqrt(float(np.sum(e[tick["cycle"] == c] ** 2)) * T) for c in cycles]
+
+    return {"tip_m": per_cycle(ep), "q1_rad": per_cycle(e1), "q2_rad": per_cycle(e2)}
+
+
+def law_title(cfg: dict) -> str:
+    """The law that ran, in words for titles and tables: the thesis's controller by its
+    control (transition or direct) where there is a surface, by its motion law (adaptive
+    or computed-torque) in free motion; a plug-in law by its import path."""
+    servo = cfg["servo"]
+    if not servo["law"].startswith("servo_dsp."):
+        return f"law {servo['law']}"
+    if cfg["plant"]["contact"]["surface"] == "none":
+        return f"{servo['motion_law']} control"
+    return f"{servo['control']} control"
