@@ -299,9 +299,11 @@ class Run:
             self.mcap = self.path / "run.mcap"
 
     def __repr__(self) -> str:
+        from rig.summary import law_title
+
         s = self.summary
         where = f", {self.path}" if self.path is not None else ", in memory"
-        return (f"Run({s['experiment']}, mode {s['mode']}, {s.get('law') or s['control']}, "
+        return (f"Run({s['experiment']}, mode {s['mode']}, {law_title(self.config)}, "
                 f"{s['clock']} clock, {s['sim_time_s']:.1f} s simulated{where})")
 
     @property
