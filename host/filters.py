@@ -20,15 +20,18 @@ from shared.force_filter import HOST, FilteredForce, FilterSetup, ForceFilter, F
 
 SLIDING, VARIABLE = 1, 2
 _output = FilteredForce._make
+# What the window carries from batch to batch.
+WINDOW_STATE = np.dtype([("seen", np.int64), ("window", np.int64), ("above", np.bool_)])
 
 
 @njit(cache=True)
 def _run(kind: int, n: int, threshold: float, x: np.ndarray, ring: np.ndarray,
          state: np.ndarray, out: np.ndarray, windows: np.ndarray) -> None:
     """The first c columns of x (m, >= c) through the window into out (m, c); ring (n, c)
-    holds the last n samples. state = (samples seen, current window, last sample above
-    threshold)."""
-    seen, window, above_prev = int(state[0]), int(state[1]), state[2] > 0.5
+    holds the last n samples. state: a WINDOW_STATE record (state[0]: samples seen, the
+    current window, whether the last sample was above the threshold), updated."""
+    st = state[0]
+    seen, window, above_prev = st.seen, st.window, st.above
     cols = out.shape[1]
     for i in range(x.shape[0]):
         slot = seen % n
@@ -48,7 +51,7 @@ def _run(kind: int, n: int, threshold: float, x: np.ndarray, ring: np.ndarray,
                 acc += ring[(seen - 1 - m) % n, j]
             out[i, j] = acc / w
         windows[i] = w
-    state[0], state[1], state[2] = seen, window, 1.0 if above_prev else 0.0
+    st.seen, st.window, st.above = seen, window, above_prev
 
 
 class SlidingAverage(ForceFilter):
@@ -63,7 +66,8 @@ class SlidingAverage(ForceFilter):
         self.n = setup.length
         self.threshold = setup.contact_threshold_N
         self.ring = np.zeros((self.n, 3))
-        self.state = np.array([0.0, float(self.n), 0.0])
+        self.state = np.zeros(1, WINDOW_STATE)
+        self.state[0]["window"] = self.n
         self._grow(64)
 
     def _grow(self, size: int) -> None:

@@ -14,15 +14,20 @@ from numba import njit
 
 from plant.dynamics import PEN, T
 
+# The contact state the tracker carries from chunk to chunk.
+MONITOR_STATE = np.dtype([("in_contact", np.bool_), ("last_t", np.float64),
+                          ("last_pen", np.float64)])
+
 
 @njit(cache=True)
 def _track(t: np.ndarray, pen: np.ndarray, gap: float, state: np.ndarray,
            touches: np.ndarray, losses: np.ndarray) -> tuple:
-    """state = (in_contact, last_t, last_pen). Returns how many touches/losses were written."""
+    """state: a MONITOR_STATE record (state[0]), updated. Returns how many touches and
+    losses were written."""
     nt = 0
     nl = 0
-    in_contact = state[0] > 0.5
-    last_t, last_pen = state[1], state[2]
+    st = state[0]
+    in_contact, last_t, last_pen = st.in_contact, st.last_t, st.last_pen
     for k in range(t.shape[0]):
         if not in_contact and pen[k] > 0.0:
             in_contact = True
@@ -36,8 +41,7 @@ def _track(t: np.ndarray, pen: np.ndarray, gap: float, state: np.ndarray,
             losses[nl] = t[k]
             nl += 1
         last_t, last_pen = t[k], pen[k]
-    state[0] = 1.0 if in_contact else 0.0
-    state[1], state[2] = last_t, last_pen
+    st.in_contact, st.last_t, st.last_pen = in_contact, last_t, last_pen
     return nt, nl
 
 
@@ -46,7 +50,8 @@ class ContactMonitor:
 
     def __init__(self, loss_gap_m: float) -> None:
         self.gap = loss_gap_m
-        self._state = np.array([0.0, 0.0, -1.0])
+        self._state = np.zeros(1, MONITOR_STATE)
+        self._state[0]["last_pen"] = -1.0
         self.touches: list[float] = []
         self.losses: list[float] = []
 
@@ -60,7 +65,7 @@ class ContactMonitor:
 
     @property
     def in_contact(self) -> bool:
-        return bool(self._state[0] > 0.5)
+        return bool(self._state[0]["in_contact"])
 
     @property
     def first_contact_s(self) -> float | None:
