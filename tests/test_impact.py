@@ -88,3 +88,13 @@ def test_5_no_bounce_below_a_small_normal_speed(cfg, grid):
         slow = run_impact(cfg, 0.002, 90.0, elbow)
         assert slow["bounces"] == 0
     assert all(r["bounces"] >= 1 for r in grid)  # 0.1 m/s and above always bounce here
+
+
+def test_restitution_falls_with_normal_approach_speed(grid):
+    # Hunt-Crossley damping (docs/plant.md, "Contact model"): 1 - e grows about as c v_n,
+    # so at every angle and posture a faster approach rebounds relatively slower
+    for elbow in ("up", "down"):
+        by = _by(grid, elbow)
+        for angle in (30.0, 45.0, 60.0, 90.0):
+            e = [by[(v, angle)]["restitution"] for v in (0.1, 0.2, 0.3)]
+            assert e[0] > e[1] > e[2] > 0.0, (elbow, angle, e)
