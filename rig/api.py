@@ -173,12 +173,15 @@ def run(experiment: str | None = None, mode: int | None = None,
         force: float | None = None, force_rate: float | None = None,
         cycles: int | None = None, seed: int | None = None,
         config: Sequence[str | Path] = (), inject: Sequence[str] = (),
-        progress: Progress | None = None) -> Run:
+        progress: Progress | None = None, live: Any = None) -> Run:
     """One rig run, as `rig run` makes it (the same defaults and layering; `set` is
     --set: {"plant.contact.stiffness": 5e6} or ["plant.contact.stiffness=5e6"]).
 
     out: a folder to write run.mcap and summary.json into; None keeps the run in memory
-    only. progress(k, n) is called as the servo's ticks go by."""
+    only. progress(k, n) is called as the servo's ticks go by. live: serve the run's
+    channels to Foxglove while it runs (rig/live.py): a port (True: 8765, 0: a free one),
+    served for this run and printed on stderr, or a rig.live.LiveView of your own, which
+    stays open for the next run."""
     if control is not None and control not in CONTROLS:
         raise UsageError(f"rig run: unknown control {control!r}; valid: "
                          + ", ".join(CONTROLS))
@@ -195,15 +198,27 @@ def run(experiment: str | None = None, mode: int | None = None,
     out_dir = Path(out) if out is not None else None
     if out_dir is not None:
         make_out(out_dir, "rig run")
-    return _execute(cfg, out_dir, progress)
+    if live is None or live is False:
+        return _execute(cfg, out_dir, progress)
+    from rig.live import DEFAULT_PORT, LiveView
+
+    if isinstance(live, LiveView):
+        return _execute(cfg, out_dir, progress, live)
+    with LiveView(DEFAULT_PORT if live is True else live) as view:
+        import sys
+
+        print(f"live view: {view.url} (Foxglove: Open connection, Foxglove WebSocket)",
+              file=sys.stderr, flush=True)
+        return _execute(cfg, out_dir, progress, view)
 
 
-def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None) -> Run:
+def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
+             live: Any = None) -> Run:
     from host.trajectory import TrajectoryError
     from rig.summary import summarize
 
     try:
-        messages, facts = _runner(cfg)(cfg, out_dir, progress)
+        messages, facts = _runner(cfg)(cfg, out_dir, progress, live=live)
     except TrajectoryError as e:
         raise UsageError(f"rig run: {e}") from None
     except ConfigError as e:

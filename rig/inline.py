@@ -191,8 +191,8 @@ class InlineRig:
                 "counters": self.servo.counters(), "fault": core.fault_detail or None}
 
 
-def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None
-               ) -> tuple[dict, dict]:
+def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None,
+               live: object = None) -> tuple[dict, dict]:
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts)."""
     from rig.recorder import Recorder
 
@@ -201,7 +201,9 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
                           "--clock virtual or --clock wall")
     wall0 = time.perf_counter()
     messages: dict[str, list[tuple[int, dict]]] = {}
-    rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
+    # live: a rig.live.LiveView served every message too
+    rec = (Recorder(out_dir / "run.mcap" if out_dir is not None else None, config=cfg,
+                    live=live) if out_dir is not None or live is not None else None)
     try:
         def emit(topic: str, t_ns: int, msg: dict) -> None:
             messages.setdefault(topic, []).append((t_ns, msg))

@@ -49,7 +49,8 @@ ESTOP_WAIT_S = 1.0
 
 
 def run_processes(cfg: dict, out_dir: Path | None,
-                  progress: Callable[[int, int], None] | None = None) -> tuple[dict, dict]:
+                  progress: Callable[[int, int], None] | None = None,
+                  live: object = None) -> tuple[dict, dict]:
     """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
     facts) like rig.inline.run_inline.
 
@@ -73,7 +74,9 @@ def run_processes(cfg: dict, out_dir: Path | None,
     token = f"rig{os.getpid()}_{secrets.token_hex(4)}"
     boards: dict[str, Board] = {}
     procs: dict[str, mp.Process] = {}
-    rec = Recorder(out_dir / "run.mcap", config=cfg) if out_dir is not None else None
+    # live: a rig.live.LiveView served every message too
+    rec = (Recorder(out_dir / "run.mcap" if out_dir is not None else None, config=cfg,
+                    live=live) if out_dir is not None or live is not None else None)
     log = _Log(rec)
     bells: dict[str, Doorbell] = {}
     deaths: _DeathWatch | None = None
@@ -130,7 +133,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
         try:
             # recording and supervising only where the processors leave a core idle
             with Background(rec.writer if rec is not None else None, enabled=alone,
-                            children=pids, chain=pids) as bg:
+                            children=pids, chain=pids,
+                            native=live.threads() if live is not None else ()) as bg:
                 while len(log.done) < len(PROCESSORS):
                     bg.tick()
                     got_any = log.pump()

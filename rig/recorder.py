@@ -17,6 +17,7 @@ import queue
 import threading
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import orjson
@@ -94,10 +95,19 @@ class Recorder:
     Messages are serialised in the caller's thread and handed, a chunk's worth at a time,
     to a writer thread, which owns the MCAP writer: chunk compression (LZ4 releases the
     GIL) overlaps the rig's work on the second core. close() hands over the rest, drains
-    the queue and finishes the file."""
+    the queue and finishes the file.
 
-    def __init__(self, path: str | Path, config: dict | None = None) -> None:
-        self.path = Path(path)
+    live: a rig.live.LiveView that gets every message too, as the same bytes (then path
+    may be None: a run served live but kept in memory)."""
+
+    def __init__(self, path: str | Path | None, config: dict | None = None,
+                 live: Any = None) -> None:
+        self._live = live
+        self.closed = False
+        self.path = Path(path) if path is not None else None
+        if self.path is None:
+            self._thread = None
+            return
         self._f = self.path.open("wb")
         self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.LZ4)
         self._q: queue.Queue = queue.Queue(maxsize=16)
@@ -115,13 +125,12 @@ class Recorder:
             self._ids[c.topic] = self._w.register_channel(
                 topic=c.topic, message_encoding=c.message_encoding, schema_id=sid)
             self._seq[c.topic] = 0
-        self.closed = False
         self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._thread.start()
 
     @property
-    def writer(self) -> threading.Thread:
-        """The thread that writes and compresses the chunks."""
+    def writer(self) -> threading.Thread | None:
+        """The thread that writes and compresses the chunks (None: no file)."""
         return self._thread
 
     def _drain(self) -> None:
@@ -142,9 +151,13 @@ class Recorder:
             self._bundle, self._bundle_bytes = [], 0
 
     def write(self, topic: str, time_ns: int, message: dict) -> None:
+        data = encode(topic, message)
+        if self._live is not None:
+            self._live.log(topic, time_ns, data)
+        if self._thread is None:
+            return
         if self._error is not None:
             raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
-        data = encode(topic, message)
         self._bundle.append({"channel_id": self._ids[topic], "log_time": int(time_ns),
                              "publish_time": int(time_ns), "sequence": self._seq[topic],
                              "data": data})
@@ -158,6 +171,8 @@ class Recorder:
         if self.closed:
             return
         self.closed = True
+        if self._thread is None:
+            return
         self._hand_over()
         self._q.put(None)
         self._thread.join()

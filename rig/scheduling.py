@@ -110,9 +110,12 @@ class Background:
     undone, or when asked not to); back_to_normal() ends it early."""
 
     def __init__(self, *threads: threading.Thread | None, enabled: bool = True,
-                 children: Iterable[int | None] = (), chain: Iterable[int] = ()) -> None:
+                 children: Iterable[int | None] = (), chain: Iterable[int] = (),
+                 native: Iterable[int] = ()) -> None:
+        # native: ids of threads Python did not start (the live view's server)
         self.tids = [threading.get_native_id()] + [t.native_id for t in threads
                                                    if t is not None and t.native_id is not None]
+        self.tids += list(native)
         self.enabled = enabled
         self.children = list(children)
         self.chain = list(chain)
