@@ -97,33 +97,6 @@ def _rhs(q1: float, q2: float, qd1: float, qd2: float, s: float, sd: float, tau1
     return qd1, qd2, sd, p[0], p[1], p[2]
 
 
-@njit(cache=True, inline="always")
-def _rk4(x: tuple, a: tuple, tau1: float, tau2: float, t: float, h: float, arm: ArmParams,
-         cp: ContactParams, surf: Surface, mt: Mount, bpos: np.ndarray, bh: np.ndarray,
-         bw: float, reach: float) -> tuple:
-    """One RK4 step from the state x = (q1, q2, s, qd1, qd2, sd) at t, given its
-    accelerations a = (qdd1, qdd2, sdd) there."""
-    q1, q2, s, qd1, qd2, sd = x
-    k1 = (qd1, qd2, sd, a[0], a[1], a[2])
-    hh = 0.5 * h
-    k2 = _rhs(q1 + hh * k1[0], q2 + hh * k1[1], qd1 + hh * k1[3], qd2 + hh * k1[4],
-              s + hh * k1[2], sd + hh * k1[5], tau1, tau2, t + hh,
-              arm, cp, surf, mt, bpos, bh, bw, reach)
-    k3 = _rhs(q1 + hh * k2[0], q2 + hh * k2[1], qd1 + hh * k2[3], qd2 + hh * k2[4],
-              s + hh * k2[2], sd + hh * k2[5], tau1, tau2, t + hh,
-              arm, cp, surf, mt, bpos, bh, bw, reach)
-    k4 = _rhs(q1 + h * k3[0], q2 + h * k3[1], qd1 + h * k3[3], qd2 + h * k3[4],
-              s + h * k3[2], sd + h * k3[5], tau1, tau2, t + h,
-              arm, cp, surf, mt, bpos, bh, bw, reach)
-    w = h / 6.0
-    return (q1 + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            q2 + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            s + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-            qd1 + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
-            qd2 + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
-            sd + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
-
-
 @njit(cache=True)
 def _substeps(j11: float, j12: float, j21: float, j22: float, x: float, y: float, c2: float,
               qd1: float, qd2: float, sd: float, pen: float, h: float, arm: ArmParams,
@@ -197,16 +170,35 @@ def advance(state: np.ndarray, tau_a: np.ndarray, tau_b: np.ndarray, n_a: int, s
         n_sub = _substeps(p[8], p[9], p[10], p[11], p[12], p[13], p[14], qd1, qd2, sd, p[7],
                           h, arm, cp, surf, mt)
         hs = h / n_sub
+        hh, w = 0.5 * hs, hs / 6.0
         for j in range(n_sub):
             ts = t + j * hs
-            if j == 0:
-                acc = (p[0], p[1], p[2])  # the step's start, evaluated at the last one's end
-            else:
-                r = _rhs(q1, q2, qd1, qd2, s, sd, tau1, tau2, ts, arm, cp, surf, mt,
-                         bpos, bh, bw, reach)
-                acc = (r[3], r[4], r[5])
-            q1, q2, s, qd1, qd2, sd = _rk4((q1, q2, s, qd1, qd2, sd), acc, tau1, tau2, ts, hs,
-                                           arm, cp, surf, mt, bpos, bh, bw, reach)
+            # One RK4 substep from (q1, q2, s, qd1, qd2, sd), its four slopes taken at one
+            # call site: the contact's code is inlined once, not four times (that was most
+            # of the first run's compile time). e = 0 at the state (at a step's start: p,
+            # evaluated at the last one's end), 1 and 2 half a substep on, 3 a whole one;
+            # they sum as k1 + 2 k2 + 2 k3 + k4, in that order.
+            a = f = (qd1, qd2, sd, p[0], p[1], p[2])
+            for e in range(4):
+                if e == 0:
+                    if j == 0:
+                        continue
+                    y, te = (q1, q2, qd1, qd2, s, sd), ts
+                else:
+                    c = hh if e < 3 else hs
+                    y = (q1 + c * f[0], q2 + c * f[1], qd1 + c * f[3], qd2 + c * f[4],
+                         s + c * f[2], sd + c * f[5])
+                    te = ts + c
+                f = _rhs(y[0], y[1], y[2], y[3], y[4], y[5], tau1, tau2, te, arm, cp, surf,
+                         mt, bpos, bh, bw, reach)
+                if e == 0:
+                    a = f
+                else:
+                    m = 2.0 if e < 3 else 1.0
+                    a = (a[0] + m * f[0], a[1] + m * f[1], a[2] + m * f[2],
+                         a[3] + m * f[3], a[4] + m * f[4], a[5] + m * f[5])
+            q1, q2, s = q1 + w * a[0], q2 + w * a[1], s + w * a[2]
+            qd1, qd2, sd = qd1 + w * a[3], qd2 + w * a[4], sd + w * a[5]
         # the next step's torque: its start is evaluated now, with this step's record
         if k + 1 < n_a:
             tau1, tau2 = tau_a[0], tau_a[1]
