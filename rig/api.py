@@ -196,20 +196,27 @@ def run(experiment: str | None = None, mode: int | None = None,
     except ConfigError as e:
         raise UsageError(str(e)) from None
     out_dir = Path(out) if out is not None else None
+    held = None
     if out_dir is not None:
-        make_out(out_dir, "rig run")
-    if live is None or live is False:
-        return _execute(cfg, out_dir, progress)
-    from rig.live import DEFAULT_PORT, LiveView
+        from rig.outdir import OutDir
 
-    if isinstance(live, LiveView):
-        return _execute(cfg, out_dir, progress, live)
-    with LiveView(DEFAULT_PORT if live is True else live) as view:
-        import sys
+        held = OutDir.claim(out_dir, "rig run", end_s)  # locked, checked and cleared
+    try:
+        if live is None or live is False:
+            return _execute(cfg, out_dir, progress)
+        from rig.live import DEFAULT_PORT, LiveView
 
-        print(f"live view: {view.url} (Foxglove: Open connection, Foxglove WebSocket)",
-              file=sys.stderr, flush=True)
-        return _execute(cfg, out_dir, progress, view)
+        if isinstance(live, LiveView):
+            return _execute(cfg, out_dir, progress, live)
+        with LiveView(DEFAULT_PORT if live is True else live) as view:
+            import sys
+
+            print(f"live view: {view.url} (Foxglove: Open connection, Foxglove WebSocket)",
+                  file=sys.stderr, flush=True)
+            return _execute(cfg, out_dir, progress, view)
+    finally:
+        if held is not None:
+            held.release()
 
 
 def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
@@ -225,7 +232,14 @@ def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
         raise UsageError(str(e)) from None
     summary = summarize(cfg, messages, facts)
     if out_dir is not None:
-        (out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        part = out_dir / "summary.json.part"  # whole or absent: a full disk leaves no torn one
+        try:
+            part.write_text(json.dumps(summary, indent=2) + "\n")
+            part.replace(out_dir / "summary.json")
+        except OSError as e:
+            part.unlink(missing_ok=True)
+            raise UsageError(f"rig run: cannot write {out_dir / 'summary.json'}: "
+                             f"{e.strerror or e}") from None
     return Run(cfg, summary, messages, out_dir)
 
 

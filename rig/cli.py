@@ -6,7 +6,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -440,7 +442,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
     from rig.report import ReportError, write_report
 
     try:
-        write_report(args.run, args.out, on_written=lambda p: print(p, flush=True))
+        write_report(args.run, args.out, on_written=lambda p: print(p, flush=True),
+                     on_partial=lambda why: print(f"warning: rig report: {why}",
+                                                  file=sys.stderr))
     except ReportError as e:
         raise UsageError(f"rig report: {e}") from None
     return 0
@@ -528,21 +532,42 @@ _COMMANDS["sweep"] = _cmd_sweep
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rig` console script."""
+    from rig.output import guarded
+
+    with guarded() as (out, _):
+        status = _main(argv)
+        if out.lost_output and status == 0:  # `> /dev/full`: the output is lost
+            print(f"error: rig: cannot write to stdout: {out.error.strerror}",
+                  file=sys.stderr)
+            status = 2
+    return status
+
+
+def _main(argv: Sequence[str] | None) -> int:
     from shared.jitcache import drop_stale
 
     drop_stale()  # compiled kernels of sources edited since: gone before any is loaded
+    from rig.faults import Interrupted, SetupError
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise Interrupted(signum)
+
+    # SIGTERM and SIGHUP take Ctrl-C's path (the launcher turns all three into a flag)
+    old = ({s: signal.signal(s, interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+           if threading.current_thread() is threading.main_thread() else {})
     try:
         args = build_parser().parse_args(argv)
         return _COMMANDS[args.command](args)
-    except (UsageError, ConfigError) as e:
+    except (UsageError, ConfigError, SetupError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except BrokenPipeError:  # the reader of our stdout went away (| head)
-        sys.stderr.close()
-        return 0
+    except KeyboardInterrupt as e:
+        signum = e.signum if isinstance(e, Interrupted) else signal.SIGINT
+        print(f"interrupted ({signal.Signals(signum).name})", file=sys.stderr)
+        return 128 + signum
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 if __name__ == "__main__":

@@ -13,3 +13,23 @@ class RigFaultError(RuntimeError):
         # (messages by topic, facts) up to the fault, where the runner kept them: a bench
         # reports what the run showed before its safe stop
         self.partial = partial
+
+
+class SetupError(RuntimeError):
+    """This machine or this output folder cannot host the run (exit status 2, one line):
+    /dev/shm too small for the boards, an output folder unwritable, full or in use."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """The operator stopped the run: SIGINT (Ctrl-C), SIGTERM or SIGHUP, all taken the
+    same way (the e-stop, a finished log); the exit status is 128 + signum."""
+
+    def __init__(self, signum: int = 2) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+    @property
+    def signal_name(self) -> str:
+        import signal
+
+        return signal.Signals(self.signum).name

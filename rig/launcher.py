@@ -27,13 +27,13 @@ from force_dsp.main import main as force_dsp_main
 from host.main import main as host_main
 from host.trajectory import generate
 from plant.main import main as plant_main
-from rig.faults import RigFaultError
+from rig.faults import Interrupted, RigFaultError, SetupError
 from rig.inline import check_timing, run_ticks, table_of
 from rig.scheduling import Background, OtherLoad, quiet
 from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
-from shared.dpram import Doorbell, wait_until
+from shared.dpram import SHM_DIR, Doorbell, remove_dead, wait_until
 from shared.process import WAIT_S, RunSpec, peak_rss_mib, pss_mib
 from shared.records import to_ns
 from shared.telemetry import RIG_FAULTS, as_message
@@ -71,6 +71,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
     table = table_of(traj)
     n_ticks = run_ticks(cfg, len(traj))
     lay = layouts(len(traj))
+    remove_dead()  # a rig whose every process was killed at once left its boards
+    _check_shm(lay)
     token = f"rig{os.getpid()}_{secrets.token_hex(4)}"
     boards: dict[str, Board] = {}
     procs: dict[str, mp.Process] = {}
@@ -83,18 +85,26 @@ def run_processes(cfg: dict, out_dir: Path | None,
     pss: dict[str, float] | None = None
     sigint = _Sigint()
     try:
-        for name, parts in lay.items():
-            boards[name] = Board.create(f"{token}_{name}", parts)
-        bells = {p: Doorbell(_CTX) for p in (*PROCESSORS, "recorder")}
-        spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, len(traj), n_ticks,
-                       bells, traj.q[0].copy(), traj.qd[0].copy())
-        targets = {"plant": (plant_main, (spec,)), "force_dsp": (force_dsp_main, (spec,)),
-                   "host": (host_main, (spec, table)), "servo_dsp": (servo_main, (spec,))}
         # Load every compiled kernel here, before the fork: the processes inherit them
-        # instead of each loading its own (about 0.6 s apiece).
+        # instead of each loading its own (about 0.6 s apiece). Before the boards, too:
+        # until the processors run (and watch this launcher) a kill of this process
+        # leaves its boards to the next launcher's remove_dead.
         from rig.inline import InlineRig
 
         InlineRig(cfg).prime()
+        for name, parts in lay.items():
+            try:
+                boards[name] = Board.create(f"{token}_{name}", parts)
+            except OSError as e:  # /dev/shm filled up since the check
+                raise SetupError(f"{SHM_DIR}: no room for the {name} board "
+                                 f"({Board.size(parts) / 2**20:.1f} MiB): "
+                                 f"{e.strerror or e}") from None
+        bells = {p: Doorbell(_CTX) for p in (*PROCESSORS, "recorder")}
+        spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, len(traj), n_ticks,
+                       bells, traj.q[0].copy(), traj.qd[0].copy(), os.getpid(),
+                       None if out_dir is None else str(out_dir))
+        targets = {"plant": (plant_main, (spec,)), "force_dsp": (force_dsp_main, (spec,)),
+                   "host": (host_main, (spec, table)), "servo_dsp": (servo_main, (spec,))}
         # Fork with every object the processes inherit frozen: the cyclic collector in a
         # child then never walks them, and its writes to their headers no longer copy
         # every page of the launcher's heap into each child (366 -> 233 MiB of PSS for
@@ -106,9 +116,11 @@ def run_processes(cfg: dict, out_dir: Path | None,
             for name, (fn, args) in targets.items():
                 procs[name] = _CTX.Process(target=fn, args=args, name=name, daemon=True)
                 procs[name].start()
+                with contextlib.suppress(OSError):  # its own group, as it sets itself
+                    os.setpgid(procs[name].pid, procs[name].pid)
         finally:
             gc.unfreeze()
-        sigint.install()
+        sigint.install([p.pid for p in procs.values()])
         tel = boards["telemetry"]
         clock = boards["clock"]
         log.boxes = [(p, getattr(tel, p)) for p in PROCESSORS]
@@ -119,7 +131,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
         while not all(int(getattr(clock, f"hb_{p}").read()[0]) > 0 for p in PROCESSORS):
             log.pump()
             dog.check()
-            sigint.check()
+            sigint.check(dog)
             wait_until(lambda: False, 0.005, bell=bells["recorder"])
         startup = time.perf_counter() - wall0
         t_run = time.perf_counter()
@@ -139,7 +151,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
                     bg.tick()
                     got_any = log.pump()
                     dog.check()
-                    sigint.check()
+                    sigint.check(dog)
                     if progress is not None:
                         progress(clock.wm_servo_dsp.get(), n_ticks)
                     if not got_any:
@@ -188,7 +200,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
             t_ns = int(clock.wm_servo_dsp.read()[0]) * to_ns(cfg["servo"]["period_s"])
             who = e.process if isinstance(e, RigFaultError) else "launcher"
             why = (str(e) if isinstance(e, RigFaultError)
-                   else "interrupted (SIGINT)" if isinstance(e, KeyboardInterrupt)
+                   else f"interrupted ({_signal_name(e)})" if isinstance(e, KeyboardInterrupt)
                    else f"{type(e).__name__}: {e}")
             log.write(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": who, "reason": why})
         else:
@@ -229,30 +241,81 @@ _ABORT_LOCK = threading.Lock()
 
 
 class _Sigint:
-    """Ctrl-C as a flag: the handler only notes it, and the recording loop raises
-    KeyboardInterrupt where it is safe (between messages), so a message, the MCAP or the
-    stop itself is never cut in half; a second Ctrl-C while stopping changes nothing."""
+    """Ctrl-C, SIGTERM (`timeout`, systemd, `docker stop`) and SIGHUP (a closed terminal)
+    as a flag: the handler only notes it, and the recording loop raises Interrupted
+    where it is safe (between messages), so a message, the MCAP or the stop itself is
+    never cut in half; a second signal while stopping changes nothing.
+
+    The processors have process groups of their own (shared/process.py watch_launcher),
+    so the shell's job control no longer reaches them: Ctrl-Z (SIGTSTP) stops them here
+    before the launcher stops itself, and the launcher continues them when it is
+    continued, then counts their silence afresh (a stopped rig is not a hung one)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
     def __init__(self) -> None:
-        self.hit = False
-        self._old = None
+        self.hit: int | None = None
+        self.resumed = False
+        self._old: dict[int, object] = {}
+        self._pids: list[int] = []
 
-    def install(self) -> None:
+    def install(self, pids: list[int]) -> None:
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._note)
+            self._pids = pids
+            for sig in self.SIGNALS:
+                self._old[sig] = signal.signal(sig, self._note)
+            self._old[signal.SIGTSTP] = signal.signal(signal.SIGTSTP, self._suspend)
 
     def _note(self, signum: int, frame: object) -> None:
-        self.hit = True
+        if self.hit is None:
+            self.hit = signum
 
-    def check(self) -> None:
-        if self.hit:
-            self.hit = False
-            raise KeyboardInterrupt
+    def _suspend(self, signum: int, frame: object) -> None:
+        for pid in self._pids:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGSTOP)
+        signal.signal(signal.SIGTSTP, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTSTP)  # stopped here until the shell continues us
+        signal.signal(signal.SIGTSTP, self._suspend)
+        for pid in self._pids:
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGCONT)
+        self.resumed = True
+
+    def check(self, dog: _Watchdog | None = None) -> None:
+        if self.resumed:
+            self.resumed = False
+            if dog is not None:
+                dog.restart(time.monotonic())
+        if self.hit is not None:
+            signum, self.hit = self.hit, None
+            raise Interrupted(signum)
 
     def restore(self) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
-            self._old = None
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+
+
+def _signal_name(e: BaseException) -> str:
+    return e.signal_name if isinstance(e, Interrupted) else "SIGINT"
+
+
+def _check_shm(lay: dict[str, tuple]) -> None:
+    """Refuse to start, in one line, where /dev/shm cannot hold the boards (Docker's
+    default is 64 MB; a full one fails the same way): the run would die of a SIGBUS at
+    its first write to a page the tmpfs cannot give."""
+    need = sum(Board.size(parts) for parts in lay.values())
+    try:
+        st = os.statvfs(SHM_DIR)
+    except OSError as e:
+        raise SetupError(f"{SHM_DIR}: cannot use it for the boards: {e.strerror or e}"
+                         ) from None
+    free = st.f_bavail * st.f_frsize
+    if free < need:
+        raise SetupError(f"{SHM_DIR} has {free / 2**20:.1f} MiB free; the boards of this run "
+                         f"need {need / 2**20:.1f} MiB (a longer run's trajectory table is "
+                         f"larger; give the container a bigger /dev/shm)")
 
 
 class _Log:

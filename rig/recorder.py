@@ -12,18 +12,23 @@ written before that record existed have none; read_config returns None for them.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import queue
+import struct
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import orjson
 from mcap.writer import CompressionType, Writer
 
 from rig import protolog
+from rig.faults import SetupError
 from shared.telemetry import CHANNELS
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
@@ -108,7 +113,13 @@ class Recorder:
         if self.path is None:
             self._thread = None
             return
-        self._f = self.path.open("wb")
+        # written as PATH.part and renamed once finished: a log named run.mcap is whole;
+        # one left as .part (the launcher was killed) reads up to its last whole chunk
+        self.part = part_path(self.path)
+        try:
+            self._f = self.part.open("wb")
+        except OSError as e:
+            raise LogWriteError(f"cannot write {self.part}: {e.strerror or e}") from None
         self._w = Writer(self._f, chunk_size=CHUNK_BYTES, compression=CompressionType.LZ4)
         self._q: queue.Queue = queue.Queue(maxsize=16)
         self._bundle: list[dict] = []  # messages not yet handed to the writer thread
@@ -125,6 +136,7 @@ class Recorder:
             self._ids[c.topic] = self._w.register_channel(
                 topic=c.topic, message_encoding=c.message_encoding, schema_id=sid)
             self._seq[c.topic] = 0
+        self._f.flush()  # the header and the config on disk first: a killed run's log has them
         self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
         self._thread.start()
 
@@ -157,7 +169,7 @@ class Recorder:
         if self._thread is None:
             return
         if self._error is not None:
-            raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
+            raise _write_error(self.part, self._error)
         self._bundle.append({"channel_id": self._ids[topic], "log_time": int(time_ns),
                              "publish_time": int(time_ns), "sequence": self._seq[topic],
                              "data": data})
@@ -179,10 +191,15 @@ class Recorder:
         try:
             if self._error is None:
                 self._w.finish()
+                self._f.flush()
+        except OSError as e:
+            self._error = e
         finally:
-            self._f.close()
+            with contextlib.suppress(OSError):
+                self._f.close()
         if self._error is not None:
-            raise RuntimeError(f"MCAP writer failed: {self._error}") from self._error
+            raise _write_error(self.part, self._error)
+        os.replace(self.part, self.path)
 
     def __enter__(self) -> Recorder:
         return self
@@ -191,15 +208,86 @@ class Recorder:
         self.close()
 
 
-def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
-    """All messages of a run's MCAP by topic, CRCs validated: {topic: [(log_time, msg)]}."""
-    from mcap.reader import make_reader
+class LogWriteError(SetupError):
+    """The log could not be written (an unwritable or full disk): the environment's
+    fault, not the rig's (exit status 2)."""
 
+
+def _write_error(part: Path, e: BaseException) -> Exception:
+    """The writer's failure as the CLI reports it: the disk's (LogWriteError) or the
+    rig's own (a bug: RuntimeError)."""
+    if isinstance(e, OSError):
+        err: Exception = LogWriteError(f"cannot write {part}: {e.strerror or e}")
+    else:
+        err = RuntimeError(f"MCAP writer failed: {type(e).__name__}: {e}")
+    err.__cause__ = e
+    return err
+
+
+def part_path(path: str | Path) -> Path:
+    """Where the log at path is written until it is finished (run.mcap.part)."""
+    path = Path(path)
+    return path.with_name(path.name + ".part")
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def is_finished(path: str | Path) -> bool:
+    """Whether the MCAP at path was finished (it ends with the footer's magic): an
+    unfinished one, its writer killed, holds whole chunks up to some point and then a
+    torn one, and has no summary section to seek by."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            if f.tell() < 2 * len(_MAGIC):
+                return False
+            f.seek(-len(_MAGIC), os.SEEK_END)
+            return f.read(len(_MAGIC)) == _MAGIC
+    except OSError:
+        return False
+
+
+def _records(f: BinaryIO, finished: bool) -> Iterator[tuple]:
+    """(schema, channel, message) of every message in file order, CRCs validated. An
+    unfinished log is read record by record to its last whole chunk (a chunk is
+    yielded only once all of it is read and its CRC checked) and no further."""
+    from mcap.exceptions import McapError
+    from mcap.reader import StreamReader, make_reader
+    from mcap.records import Channel, Message, Schema
+
+    if finished:
+        yield from make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)
+        return
+    head = f.read(len(_MAGIC))
+    if not _MAGIC.startswith(head):
+        raise ValueError("not an MCAP file (no MCAP magic at its start)")
+    if len(head) < len(_MAGIC):  # killed before its header was out: an empty log
+        return
+    f.seek(0)
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    try:
+        for rec in StreamReader(f, validate_crcs=True).records:
+            if isinstance(rec, Schema):
+                schemas[rec.id] = rec
+            elif isinstance(rec, Channel):
+                channels[rec.id] = rec
+            elif isinstance(rec, Message):
+                ch = channels[rec.channel_id]
+                yield schemas.get(ch.schema_id), ch, rec
+    except (McapError, EOFError, ValueError, KeyError, struct.error):
+        return  # the torn tail: everything before it was whole
+
+
+def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
+    """All messages of a run's MCAP by topic, CRCs validated: {topic: [(log_time, msg)]}.
+    An unfinished log (is_finished) gives what it holds up to its last whole chunk."""
     out: dict[str, list[tuple[int, dict]]] = {}
     layouts: dict[int, protolog.Layout] = {}
+    finished = is_finished(path)
     with open(path, "rb") as f:
-        reader = make_reader(f, validate_crcs=True)
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for schema, channel, message in _records(f, finished):
             if channel.message_encoding == "protobuf":
                 lay = layouts.get(schema.id)
                 if lay is None:
@@ -242,12 +330,21 @@ def read_schemas(path: str | Path) -> dict[str, ChannelSchema]:
 def read_config(path: str | Path) -> dict | None:
     """The resolved config a run's MCAP was written with, or None if the log predates the
     config record."""
-    from mcap.reader import make_reader
+    from mcap.exceptions import McapError
+    from mcap.reader import StreamReader, make_reader
+    from mcap.records import Metadata
 
     with open(path, "rb") as f:
-        for record in make_reader(f, validate_crcs=True).iter_metadata():
-            if record.name == CONFIG_METADATA:
-                return json.loads(record.metadata["json"])
+        if is_finished(path):
+            records = make_reader(f, validate_crcs=True).iter_metadata()
+        else:  # written right after the header: there unless the log is empty
+            records = StreamReader(f, validate_crcs=True).records
+        try:
+            for record in records:
+                if isinstance(record, Metadata) and record.name == CONFIG_METADATA:
+                    return json.loads(record.metadata["json"])
+        except (McapError, EOFError, ValueError, struct.error):
+            pass
     return None
 
 

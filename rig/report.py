@@ -28,7 +28,7 @@ matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402 - after the backend is chosen
 
 from host.trajectory import generate  # noqa: E402
-from rig.recorder import read_channels, read_config  # noqa: E402
+from rig.recorder import is_finished, part_path, read_channels, read_config  # noqa: E402
 from rig.summary import concat, law_title, tracking_error_l2  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
@@ -56,6 +56,7 @@ class RunData:
     plant_events: list[dict]
     servo_events: list[dict]
     config_source: str  # "log" or "summary.json"
+    partial: bool = False  # an unfinished log (its run was killed), read to its last chunk
 
     @property
     def title(self) -> str:
@@ -175,10 +176,15 @@ def _rebuilt_config(summary: dict) -> dict:
     return load_config(files, sets)
 
 
+PARTIAL_NOTE = "A partial log: its run did not finish (the launcher was killed)"
+
+
 def load_run(run: str | Path) -> tuple[RunData, Path]:
     """The run at RUN (a directory with run.mcap, or an .mcap path) and its directory."""
     path = Path(run)
     mcap = path / "run.mcap" if path.is_dir() else path
+    if not mcap.is_file() and part_path(mcap).is_file():  # the log of a killed run
+        mcap = part_path(mcap)
     if not mcap.is_file():
         raise ReportError(f"{run}: no run.mcap there (give a run directory, as `rig run "
                           "--out DIR` writes, or an .mcap file)")
@@ -188,11 +194,13 @@ def load_run(run: str | Path) -> tuple[RunData, Path]:
     except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
         raise ReportError(f"{mcap}: not a readable run log ({type(e).__name__}: {e})"
                           ) from None
+    partial = not is_finished(mcap)
     if not messages.get("/servo/tick"):
-        raise ReportError(f"{mcap}: the log has no servo ticks")
+        raise ReportError(f"{mcap}: the log has no servo ticks"
+                          + (" (a partial log: its run did not finish)" if partial else ""))
     summary_path = mcap.parent / "summary.json"
     summary = None
-    if summary_path.is_file():
+    if summary_path.is_file() and not partial:  # a partial log's summary is another run's
         try:
             summary = json.loads(summary_path.read_text())
         except (OSError, ValueError) as e:
@@ -208,16 +216,17 @@ def load_run(run: str | Path) -> tuple[RunData, Path]:
             raise ReportError(f"{summary_path}: cannot rebuild the run's config ({e})"
                               ) from None
         source = "summary.json"
-    return run_data(cfg, summary, messages, source), mcap.parent
+    return run_data(cfg, summary, messages, source, partial), mcap.parent
 
 
-def run_data(cfg: dict, summary: dict | None, messages: dict, source: str = "log") -> RunData:
+def run_data(cfg: dict, summary: dict | None, messages: dict, source: str = "log",
+             partial: bool = False) -> RunData:
     """A run as the figures need it, from its messages by topic (read back from a log, or
     a run's own in memory: rig.api)."""
     return RunData(cfg, summary, concat(messages, "/servo/tick"),
                    concat(messages, "/plant/truth"),
                    [m for _, m in messages.get("/plant/events", [])],
-                   [m for _, m in messages.get("/servo/events", [])], source)
+                   [m for _, m in messages.get("/servo/events", [])], source, partial)
 
 
 # ---- the shared style ----------------------------------------------------------------
@@ -654,6 +663,9 @@ def index_html(run: RunData, pngs: list[str]) -> str:
             "<p class=note>This log predates the config record: the surfaces and the arm "
             "were rebuilt from summary.json's experiment, mode, control, zeta and seed; "
             "flags such as --speed, --force or --set of the original run are not known.</p>")
+    if run.partial:
+        note += (f"<p class=note>{html.escape(PARTIAL_NOTE)}: the figures end at its last "
+                 "whole chunk.</p>")
     captions = {name: cap for name, _, cap in FIGURES}
     figs = "\n".join(
         f'<figure><a href="{html.escape(p)}"><img src="{html.escape(p)}" '
@@ -689,10 +701,11 @@ figcaption {{ font-size: 0.9em; color: #333; }}
 
 
 def write_report(run: str | Path | RunData, out: str | Path | None = None,
-                 on_written: Callable[[Path], None] | None = None) -> list[Path]:
+                 on_written: Callable[[Path], None] | None = None,
+                 on_partial: Callable[[str], None] | None = None) -> list[Path]:
     """Every figure as a PNG and index.html into out (default RUN/report; a RunData, a
     run held in memory, needs out); returns the paths written, in order, each also passed
-    to on_written as soon as it exists."""
+    to on_written as soon as it exists. on_partial(why) hears of a partial log."""
     if isinstance(run, RunData):
         if out is None:
             raise ReportError("a run kept in memory has no folder: give the report's out")
@@ -700,6 +713,8 @@ def write_report(run: str | Path | RunData, out: str | Path | None = None,
     else:
         data, run_dir = load_run(run)
         out_dir = Path(out) if out is not None else run_dir / "report"
+    if data.partial and on_partial is not None:
+        on_partial(PARTIAL_NOTE)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as e:

@@ -25,6 +25,9 @@ from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import to_ns
 
+# The servo's own record of a stop it made with the launcher gone (in the run's folder).
+STOP_RECORD = "servo_stop.json"
+
 # Under the wall clock a plant that falls behind real time hands the servo stale joints,
 # and the loop can run away; a safe stop then says so in these words.
 OVERLOADED = "the plant fell behind real time: it stopped, or this machine is overloaded"
@@ -35,6 +38,7 @@ def main(spec: RunSpec) -> None:
     servo = peer.boards["servo"]
     built: list[ServoStage] = []  # the stage, once there is one to stop
     now = [lambda: 0]  # rig time now, for a safe stop under an abort
+    peer.on_orphan.append(lambda seen_ns: _stop_orphaned(peer, built, now[0](), seen_ns))
     with peer.supervised(on_abort=lambda: built and _stop_under_abort(peer, built[0],
                                                                       now[0]())):
         if not wait_until(lambda: peer.aborted() or int(peer.clock.table_rows.read()[0]) > 0,
@@ -55,11 +59,33 @@ def main(spec: RunSpec) -> None:
 
 
 def _stop_under_abort(peer: Peer, stage: ServoStage, t_ns: int) -> None:
+    t_ns = max(0, t_ns)  # the wall clock before its start instant: the stop is at t = 0
     # the zero torque first: logging it may wait for the recorder
     peer.boards["motor"].torque.write(stage.zero_torque(t_ns))
     by = int(peer.clock.faulted.read()[0])
     why = f"the rig stopped ({PROCESSORS[by - 1]} faulted)" if by else "the rig stopped"
     stage.safe_stop(t_ns, why)
+
+
+def _stop_orphaned(peer: Peer, built: list, t_ns: int, seen_ns: int) -> None:
+    """The launcher is gone (shared/process.py watch_launcher): zero torque at once, then
+    the servo's own record of it, as OUT/servo_stop.json (nobody reads its telemetry any
+    more): when it learned of the death and when the zero torque was on the motor board
+    (CLOCK_MONOTONIC ns), and the rig time it had reached."""
+    import json
+    import os
+    import time
+
+    t_ns = max(0, int(t_ns))  # the wall clock's time before its start instant is t = 0
+    zero_ns = None
+    if built:  # before the stage exists the servo has commanded no torque
+        peer.boards["motor"].torque.write(built[0].zero_torque(t_ns))
+        zero_ns = time.monotonic_ns()
+    if peer.spec.out_dir:
+        record = {"reason": f"the launcher (pid {peer.spec.launcher_pid}) died",
+                  "seen_ns": seen_ns, "zero_torque_ns": zero_ns, "t_ns": t_ns}
+        with open(os.path.join(peer.spec.out_dir, STOP_RECORD), "w") as f:
+            f.write(json.dumps(record) + "\n")
 
 
 def _tamper(stage: ServoStage, action: str) -> None:

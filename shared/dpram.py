@@ -19,6 +19,9 @@ rig is specified for x86-64 (see docs). Every synchronisation point is commented
 
 from __future__ import annotations
 
+import _posixshmem
+import os
+import re
 import threading
 import time
 from multiprocessing import resource_tracker, shared_memory
@@ -63,27 +66,39 @@ def _words(buf: memoryview, offset: int, nbytes: int, fmt: str = "B") -> memoryv
     return mv if fmt == "B" else mv.cast(fmt)
 
 
+# Where POSIX shared memory lives on Linux (shm_open names are files here).
+SHM_DIR = "/dev/shm"
+
+
 class Segment:
     """A named shared-memory segment. The launcher creates and unlinks; processes attach.
 
-    Python 3.11's resource tracker registers a segment in every process that attaches and
-    unlinks it when that process's tracker ends, which would pull the board out from under
-    the others: attach() does not register, so only the creator owns the name."""
+    No segment is registered with multiprocessing's resource tracker: the tracker is one
+    more process that a signal to the launcher's process group kills with it (then every
+    later unregister starts a new tracker that knows nothing and prints a traceback), and
+    one that outlives a launcher whose processors have already unlinked the boards warns
+    of "leaked" segments that are gone. The rig unlinks its boards itself: the launcher
+    when the run ends, its processors when the launcher is gone (shared/process.py), and
+    the next launcher those of a rig whose every process was killed (remove_dead)."""
 
     def __init__(self, name: str, size: int = 0, create: bool = False) -> None:
         self.name = name
         self.owner = create
-        if create:
-            self.shm = shared_memory.SharedMemory(name=name, create=True, size=size)
-            return
-        # Attach without registering: the tracker may be the creator's own (fork), where an
-        # unregister would strip the creator's registration.
         register = resource_tracker.register
         resource_tracker.register = lambda *_a, **_k: None
         try:
-            self.shm = shared_memory.SharedMemory(name=name)
+            self.shm = shared_memory.SharedMemory(name=name, create=create, size=size)
         finally:
             resource_tracker.register = register
+        if create:
+            try:
+                # take the memory now: a /dev/shm too small for the board fails here, in
+                # one line, instead of a SIGBUS at the first write to a page it lacks
+                os.posix_fallocate(self.shm._fd, 0, size)
+            except OSError:
+                self.shm.close()
+                self.unlink()
+                raise
 
     @classmethod
     def create(cls, name: str, size: int) -> Segment:
@@ -106,11 +121,42 @@ class Segment:
             pass
 
     def unlink(self) -> None:
-        """Remove the name (creator only); safe to call twice."""
+        """Remove the name; safe to call twice (remove)."""
+        remove(self.name)
+
+
+def remove(name: str) -> None:
+    """Unlink a segment by name, from any process, without the resource tracker; a name
+    already gone is fine (the launcher and its processors may race to it)."""
+    try:
+        _posixshmem.shm_unlink("/" + name)
+    except FileNotFoundError:
+        pass
+
+
+def remove_dead(prefix: str = "rig") -> list[str]:
+    """Unlink the segments of rigs whose launcher and processors were all killed at once
+    (nobody was left to unlink them): names PREFIX<pid>_..., pid no longer alive. A live
+    pid's segments are never touched (another rig, or a dying one's processors)."""
+    gone = []
+    try:
+        names = os.listdir(SHM_DIR)
+    except OSError:
+        return gone
+    for name in names:
+        m = re.match(rf"{re.escape(prefix)}(\d+)_", name)
+        if m is None:
+            continue
         try:
-            self.shm.unlink()
-        except FileNotFoundError:
+            os.kill(int(m.group(1)), 0)
+            continue  # alive (or not ours to signal): leave it
+        except ProcessLookupError:
             pass
+        except PermissionError:
+            continue
+        remove(name)
+        gone.append(name)
+    return gone
 
 
 class Register:

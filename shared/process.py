@@ -16,7 +16,7 @@ import numpy as np
 
 from shared.board import Board
 from shared.boards import layouts
-from shared.dpram import Doorbell, fence
+from shared.dpram import Doorbell, fence, remove
 from shared.pacing import Aborted, Pacer, tighten_timer_slack
 from shared.telemetry import Batcher
 
@@ -95,17 +95,64 @@ class RunSpec:
     bells: dict[str, Doorbell]
     q0: np.ndarray = field(default_factory=lambda: np.zeros(2))
     qd0: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    launcher_pid: int = 0  # the parent each processor watches (0: the one that forked it)
+    out_dir: str | None = None  # where the servo leaves its own record if orphaned
+
+
+_PR_SET_PDEATHSIG = 1
+# The signal the kernel sends a processor when its launcher dies (PR_SET_PDEATHSIG): one
+# nothing else sends, so its arrival alone says so.
+LAUNCHER_GONE = signal.SIGUSR2
+
+
+def watch_launcher(launcher_pid: int, gone: Callable[[], None]) -> None:
+    """Make this process (a processor, just forked) stop safely when its launcher dies,
+    however it dies, and not otherwise.
+
+    - It leaves the launcher's process group for one of its own, so a signal to that
+      group (Ctrl-C, SIGHUP from a closed terminal, `timeout`, `kill -9 -PGID`) reaches
+      the launcher alone, which stops the processors in order; it ignores SIGINT and
+      SIGTTOU (a background group may write to the terminal).
+    - The kernel sends it LAUNCHER_GONE when the launcher's thread that started it exits
+      (PR_SET_PDEATHSIG), which it does only by dying: that thread runs the rig until
+      every processor has exited. The handler runs gone(). A SIGHUP finding the parent
+      no longer the launcher (the kernel's hang-up of an orphaned, stopped process
+      group) does the same; one while the launcher lives is the launcher's to act on.
+      SIGTERM ends a processor as it always did (the launcher names it).
+    Chosen over a pipe whose EOF tells: the kernel does the watching, so no tick pays for
+    a look and no thread shares the GIL. The launcher may already be gone by the time
+    prctl() runs: that is checked after it."""
+    import ctypes
+
+    with contextlib.suppress(OSError):
+        os.setpgid(0, 0)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTTOU, signal.SIG_IGN)
+    launcher = launcher_pid or os.getppid()
+
+    def on_hangup(signum: int, frame: object) -> None:
+        if os.getppid() != launcher:
+            gone()
+
+    signal.signal(LAUNCHER_GONE, lambda signum, frame: gone())
+    signal.signal(signal.SIGHUP, on_hangup)
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, int(LAUNCHER_GONE), 0, 0, 0)
+    if os.getppid() != launcher:
+        gone()
 
 
 class Peer:
     """One process's view of the boards."""
 
     def __init__(self, spec: RunSpec, me: str) -> None:
-        # Ctrl-C reaches the whole process group; the launcher alone acts on it and
-        # stops the processors through the abort flag, so the log is finished in order
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
         self.spec = spec
         self.me = me
+        # called, in order, when the launcher is gone (the servo's zero torque)
+        self.on_orphan: list[Callable[[int], None]] = []
+        # Ctrl-C and the like reach the launcher alone, which stops the processors through
+        # the abort flag, so the log is finished in order; its death stops them here
+        watch_launcher(spec.launcher_pid, self._launcher_gone)
         lay = layouts(spec.table_rows)
         self.boards = {b: Board.attach(spec.names[b], lay[b]) for b in lay}
         self.clock = self.boards["clock"]
@@ -260,6 +307,21 @@ class Peer:
 
     def aborted(self) -> bool:
         return self.clock.abort.get() != 0
+
+    def _launcher_gone(self) -> None:
+        """The launcher died (killed, or its group was): nobody records, supervises or
+        unlinks any more. Run the on_orphan hooks (the servo commands zero torque and
+        writes its own record), unlink every board still named (the first processor out
+        removes them; the others keep their mappings until they exit, a few ms later)
+        and exit at once: telemetry has no reader now, and nothing may outlive the rig."""
+        seen_ns = time.monotonic_ns()
+        for hook in self.on_orphan:
+            with contextlib.suppress(BaseException):
+                hook(seen_ns)
+        for name in self.spec.names.values():
+            with contextlib.suppress(BaseException):
+                remove(name)
+        os._exit(3)
 
     @contextlib.contextmanager
     def supervised(self, on_abort: Callable[[], None] | None = None) -> Iterator[None]:
