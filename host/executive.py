@@ -3,7 +3,9 @@ heartbeats and drives the servo DSP's emergency-stop line, as the real host's mo
 did over the VME bus.
 
 A DSP whose heartbeat stands still for run.dsp_watchdog_s (it beats while it waits for a
-peer, so only a processor that has really stopped goes quiet) gets the servo e-stopped
+peer, so only a processor that has really stopped goes quiet) and that the kernel shows
+hung (shared/process.py SilenceJudge: stopped for that long, asleep without beating,
+spinning, or gone; not merely runnable and starved of a core) gets the servo e-stopped
 (a hung force DSP leaves the servo's force field stale; a hung servo cannot be helped
 from here) and is named to the launcher through the clock board's silent_dsp register.
 The operator's e-stop (Ctrl-C on the launcher: clock.estop_request) and an injected
@@ -16,7 +18,7 @@ import time
 import numpy as np
 
 from shared.boards import PROCESSORS
-from shared.process import Peer
+from shared.process import Peer, SilenceJudge
 
 WATCHED = ("force_dsp", "servo_dsp")
 
@@ -28,6 +30,9 @@ class Executive:
         self.estop_line = peer.boards["servo"].estop
         self.limit_s = peer.spec.cfg["run"]["dsp_watchdog_s"]
         self._hb = {p: getattr(self.clock, f"hb_{p}") for p in WATCHED}
+        self._pid = {p: getattr(self.clock, f"pid_{p}") for p in WATCHED}
+        self.judge = SilenceJudge(self.limit_s)
+        self.why: str | None = None
         now = time.monotonic()
         self._seen = {p: (self._hb[p].get(), now) for p in WATCHED}
         self.estopped = False
@@ -51,13 +56,16 @@ class Executive:
             # the host itself was away (descheduled, or an injected delay), or time has not
             # started: what it did not watch it cannot call silent; count again from now
             self._seen = {p: (self._hb[p].get(), now) for p in WATCHED}
+            for p in WATCHED:
+                self.judge.beat(self._pid[p].get())
         self._looked = now
         for p in WATCHED:
             beat = self._hb[p].get()
             if beat != self._seen[p][0]:
                 self._seen[p] = (beat, now)
-            elif now - self._seen[p][1] > self.limit_s:
-                self.silent = p
+                self.judge.beat(self._pid[p].get())
+            elif (why := self.judge.verdict(self._pid[p].get(), now - self._seen[p][1], now)):
+                self.silent, self.why = p, why
                 self.estop()
                 # sync: the launcher's watchdog reads it and names p
                 self.clock.silent_dsp.write(np.int64(PROCESSORS.index(p) + 1))

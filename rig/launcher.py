@@ -34,7 +34,7 @@ from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
 from shared.dpram import SHM_DIR, Doorbell, remove_dead, wait_until
-from shared.process import WAIT_S, RunSpec, peak_rss_mib, pss_mib
+from shared.process import WAIT_S, RunSpec, SilenceJudge, peak_rss_mib, pss_mib
 from shared.records import to_ns
 from shared.telemetry import RIG_FAULTS, as_message
 
@@ -475,6 +475,7 @@ class _Watchdog:
         self.log = log
         now = time.monotonic()
         self.seen = {p: (-1, now) for p in procs}
+        self.judge = SilenceJudge(limit_s)
 
     def _last_word(self, p: str) -> str:
         """": why", from the error a dead processor sent before it exited. It may have
@@ -489,6 +490,7 @@ class _Watchdog:
     def restart(self, at: float) -> None:
         """Count every processor's silence from `at` (time.monotonic), the start instant."""
         self.seen = {p: (beat, at) for p, (beat, _) in self.seen.items()}
+        self.judge = SilenceJudge(self.limit_s)
 
     def check(self) -> None:
         done = self.log.done
@@ -512,6 +514,7 @@ class _Watchdog:
             beat = int(getattr(self.clock, f"hb_{p}").read()[0])
             if beat != self.seen[p][0]:
                 self.seen[p] = (beat, now)
+                self.judge.beat(self.procs[p].pid)
         waiting = [p for p in self.procs if p not in done]
         if waiting:
             p = min(waiting, key=lambda w: self.seen[w][1])
@@ -519,5 +522,9 @@ class _Watchdog:
             # building a processor's stage on a loaded machine may take longer than a
             # period's silence is allowed to: before its first beat it gets WAIT_S
             limit = self.limit_s if self.seen[p][0] > 0 else max(self.limit_s, WAIT_S)
-            if quiet > limit:
-                raise RigFaultError(p, f"{p} stopped answering (no heartbeat for {quiet:.1f} s)")
+            # and the kernel shows it hung (stopped, asleep or spinning), not starved
+            why = (self.judge.verdict(self.procs[p].pid, quiet - (limit - self.limit_s), now)
+                   if quiet > limit - self.limit_s else None)
+            if why:
+                raise RigFaultError(p, f"{p} stopped answering (no heartbeat for "
+                                    f"{quiet:.1f} s: {why})")

@@ -33,7 +33,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shared.config import CONFIG_DIR, ConfigError, load_config
+from shared.config import (
+    CONFIG_DIR,
+    ConfigError,
+    load_config,
+    parse_toml,
+    read_text_bounded,
+)
 
 # Axes named like the `rig run` flags that set one key (rig/cli.py run_config).
 FLAG_KEYS: dict[str, str] = {
@@ -44,6 +50,8 @@ FLAG_KEYS: dict[str, str] = {
 # Axes that choose a config file layer, as --experiment and --mode do.
 LAYER_AXES = ("experiment", "mode")
 DESIGNS = ("grid", "random")
+# The most points one spec may expand to (each is a config held in memory and a run).
+MAX_POINTS = 100_000
 # How an axis may be written besides a plain list of values, per design.
 GENERATORS = {"grid": ("values", "integers", "linspace"),
               "random": ("choices", "integers", "uniform", "loguniform")}
@@ -164,14 +172,17 @@ def _grid_values(where: str, v: Any) -> list[Any]:
             values = arg if isinstance(arg, list) else [arg]
         elif gen == "integers":
             lo, hi = _pair(w, arg, _integer)
+            if hi - lo + 1 > MAX_POINTS:
+                raise ConfigError(f"{w}: {hi - lo + 1} values; an axis has at most "
+                                  f"{MAX_POINTS}")
             values = list(range(lo, hi + 1))
         else:
             if not isinstance(arg, list) or len(arg) != 3:
                 raise ConfigError(f"{w}: expected [low, high, count], got {arg!r}")
             lo, hi = _number(w, arg[0]), _number(w, arg[1])
             n = _integer(w, arg[2])
-            if n < 1:
-                raise ConfigError(f"{w}: count must be >= 1, got {n}")
+            if not 1 <= n <= MAX_POINTS:
+                raise ConfigError(f"{w}: count must be 1..{MAX_POINTS}, got {n}")
             values = [lo] if n == 1 else [lo + (hi - lo) * i / (n - 1) for i in range(n - 1)]
             if n > 1:
                 values.append(hi)
@@ -219,6 +230,9 @@ def design_points(path: Path, design: str, axes: dict[str, Any], n: int | None =
     names = list(axes)
     if design == "grid":
         columns = [_grid_values(f"{path}: axes.{k}", axes[k]) for k in names]
+        if math.prod(len(c) for c in columns) > MAX_POINTS:
+            raise ConfigError(f"{path}: the grid has {math.prod(len(c) for c in columns)} "
+                              f"points; at most {MAX_POINTS} (split the sweep)")
         return [dict(zip(names, combo, strict=True)) for combo in itertools.product(*columns)]
     draws = [_random_axis(f"{path}: axes.{k}", axes[k]) for k in names]
     rng = random.Random(seed)
@@ -267,8 +281,8 @@ def load_spec(path: str | Path) -> Spec:
     checked against the schema) here, before anything runs."""
     path = Path(path)
     try:
-        text = path.read_bytes()
-        raw = tomllib.loads(text.decode())
+        text = read_text_bounded(path, "sweep spec").encode()
+        raw = parse_toml(text.decode(), str(path))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such sweep spec") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
@@ -295,6 +309,8 @@ def load_spec(path: str | Path) -> Spec:
         seed = _integer(f"{path}: sweep.seed", head["seed"])
         if n < 1 or seed < 0:
             raise ConfigError(f"{path}: sweep.points must be >= 1 and sweep.seed >= 0")
+        if n > MAX_POINTS:
+            raise ConfigError(f"{path}: sweep.points: at most {MAX_POINTS}, got {n}")
     else:
         for k in ("points", "seed"):
             if k in head:

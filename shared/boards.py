@@ -2,7 +2,7 @@
 part has exactly one writer; watermarks are tick counts ("all my output for ticks below w
 is written").
 
-clock    the watermarks, heartbeats and asleep flags of the four processors, the table
+clock    the watermarks, heartbeats, asleep flags and pids of the four processors, the table
          size, the start instant (the handshake's go), the abort flag, the processor
          that faulted and the operator's e-stop button (launcher), the DSP the host's
          executive found silent (host)
@@ -41,6 +41,7 @@ def layouts(table_rows: int) -> dict[str, tuple]:
         "clock": tuple(RegisterSpec(f"wm_{p}", I64) for p in PROCESSORS)
         + tuple(RegisterSpec(f"hb_{p}", I64) for p in PROCESSORS)
         + tuple(RegisterSpec(f"asleep_{p}", I64) for p in PROCESSORS)
+        + tuple(RegisterSpec(f"pid_{p}", I64) for p in PROCESSORS)
         + (RegisterSpec("table_rows", I64), RegisterSpec("start_ns", I64),
            RegisterSpec("abort", I64), RegisterSpec("faulted", I64),
            RegisterSpec("estop_request", I64), RegisterSpec("silent_dsp", I64),

@@ -20,7 +20,66 @@ DEFAULTS_FILE = CONFIG_DIR / "rig.toml"
 
 
 class ConfigError(ValueError):
-    """A config problem, worded as one line that names the file and the key."""
+    """A config problem, worded as one line that names the file and the key (at most
+    MAX_ERROR_CHARS of it: a line that quotes a huge input is cut in the middle)."""
+
+    def __init__(self, message: str = "") -> None:
+        line = " ".join(str(message).split())
+        if len(line) > MAX_ERROR_CHARS:  # its start (where, the key) and end (what is wrong)
+            cut = len(line) - MAX_ERROR_CHARS + 40
+            line = f"{line[:MAX_ERROR_CHARS - 160]} [{cut} characters cut] {line[-120:]}"
+        super().__init__(line)
+
+
+# Bounds on what is read: a rig config is a few kB and nests four tables deep; input far
+# past these is not one (`--config /dev/zero`, a generated file) and is refused in one
+# line before it can fill the memory or the stack.
+MAX_FILE_BYTES = 1 << 20
+MAX_SET_BYTES = 1 << 16
+MAX_DEPTH = 16
+MAX_ERROR_CHARS = 400
+
+
+def _depth(value: Any) -> int:
+    """How deep tables and lists nest in value (a scalar is 0), without recursion."""
+    deepest, todo = 0, [(value, 0)]
+    while todo:
+        v, d = todo.pop()
+        if isinstance(v, dict):
+            todo.extend((x, d + 1) for x in v.values())
+        elif isinstance(v, list):
+            todo.extend((x, d + 1) for x in v)
+        else:
+            deepest = max(deepest, d)
+            continue
+        deepest = max(deepest, d + 1)
+        if deepest > MAX_DEPTH:
+            break
+    return deepest
+
+
+def parse_toml(text: str, where: str) -> dict[str, Any]:
+    """TOML text as a table, its nesting bounded by MAX_DEPTH (tomllib recurses once per
+    level: thousands of levels would end in a RecursionError)."""
+    try:
+        raw = tomllib.loads(text)
+    except RecursionError:
+        raise ConfigError(f"{where}: nested too deeply (more than {MAX_DEPTH} levels of "
+                          "tables and lists)") from None
+    if _depth(raw) > MAX_DEPTH:
+        raise ConfigError(f"{where}: nested too deeply (more than {MAX_DEPTH} levels of "
+                          "tables and lists)")
+    return raw
+
+
+def read_text_bounded(path: Path, what: str = "config file") -> str:
+    """A TOML file's text, at most MAX_FILE_BYTES of it read (a device or a huge file is
+    refused after that much, not read to the end)."""
+    with path.open("rb") as f:
+        data = f.read(MAX_FILE_BYTES + 1)
+    if len(data) > MAX_FILE_BYTES:
+        raise ConfigError(f"{path}: larger than {MAX_FILE_BYTES >> 20} MiB: not a {what}")
+    return data.decode()
 
 
 # Ranges: key -> (low, high, low_inclusive). None means unbounded. Lists are checked
@@ -166,8 +225,7 @@ _MAY_BE_EMPTY = {"inject.events": ""}
 
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
+        return parse_toml(read_text_bounded(path), str(path))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
     except IsADirectoryError:
@@ -332,6 +390,8 @@ def _merge(where: str, base: dict[str, Any], update: Mapping[str, Any], prefix: 
 
 
 def _parse_override(item: str) -> tuple[str, Any]:
+    if len(item) > MAX_SET_BYTES:
+        raise ConfigError(f"--set {item[:40]}...: longer than {MAX_SET_BYTES >> 10} KiB")
     if "=" not in item:
         raise ConfigError(f"--set {item}: expected key=value")
     key, raw = item.split("=", 1)
@@ -341,7 +401,7 @@ def _parse_override(item: str) -> tuple[str, Any]:
     if any(not part.strip() for part in key.split(".")):
         raise ConfigError(f"--set {item}: malformed key {key!r} (an empty part between dots)")
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        value = parse_toml(f"v = {raw}", f"--set {key}")["v"]
     except tomllib.TOMLDecodeError:
         value = raw.strip()  # a bare word is a string: --set plant.contact.surface=cylinder
     return key, value

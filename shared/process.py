@@ -36,6 +36,8 @@ _POLL_S = 0.005
 # poller that yields all the time soon loses its core to any runnable thread, even an
 # idle-class one, for a whole slice (about a millisecond), and misses the hand-off.
 _SHARE_S = 0.0003
+# A processor waiting for room in its telemetry mailbox beats this often.
+_ROOM_LOOK_S = 0.05
 
 
 def peak_rss_mib() -> float:
@@ -82,6 +84,80 @@ def pss_mib(pid: int | str = "self") -> float | None:
     except OSError:
         pass
     return None
+
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def process_state(pid: int) -> tuple[str, float] | None:
+    """(state, CPU seconds used) of a process as the kernel sees it (/proc/PID/stat: R
+    runnable, S asleep, D in the kernel, T stopped, Z dead); None if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    fields = data[data.rindex(b")") + 2:].split()
+    return fields[0].decode(), (int(fields[11]) + int(fields[12])) / _CLK_TCK
+
+
+class SilenceJudge:
+    """Whether a processor whose heartbeat has stood still for more than limit_s is hung,
+    judged by what the kernel says it is doing, not by the wall alone: on a busy machine
+    a process can be runnable and get no core for a second.
+
+    Hung: gone; stopped (SIGSTOP) for limit_s or more; asleep without beating (every wait
+    of the rig beats, so that is a deadlock or a stall); or spinning: runnable and using
+    at least SPIN_SHARE of a core meanwhile without a beat. Not hung: runnable but
+    starved (it used less), or in the kernel (D: paging, I/O). Looks at the process at
+    most every look_s (a tenth of the limit), so it costs nothing while beats come."""
+
+    SPIN_SHARE = 0.25
+
+    def __init__(self, limit_s: float) -> None:
+        self.limit_s = limit_s
+        self.look_s = limit_s / 10
+        self._seen: dict[int, dict] = {}
+
+    def beat(self, pid: int) -> None:
+        """Its heartbeat moved: forget what was seen of its silence."""
+        self._seen.pop(pid, None)
+
+    def verdict(self, pid: int, quiet_s: float, now: float) -> str | None:
+        """None while it is not hung (or not yet looked at); else why it is."""
+        if quiet_s < self.look_s:
+            return None
+        seen = self._seen.setdefault(pid, {"at": -1e9, "first": None, "stopped": None,
+                                           "state": None})
+        if now - seen["at"] >= self.look_s:
+            seen["at"] = now
+            st = process_state(pid)
+            if st is None or st[0] in "ZX":
+                seen["state"] = "dead"
+            else:
+                seen["state"] = st[0]
+                if seen["first"] is None:
+                    seen["first"] = (now, st[1])
+                seen["cpu"] = st[1]
+                stopped = st[0] in "Tt"
+                seen["stopped"] = (seen["stopped"] or now) if stopped else None
+        if quiet_s <= self.limit_s:
+            return None
+        state = seen["state"]
+        if state == "dead":
+            return "it is gone"
+        if state in ("T", "t"):
+            return ("stopped by a signal" if now - seen["stopped"] >= self.limit_s
+                    else None)
+        if state == "R":
+            t0, cpu0 = seen["first"]
+            window = now - t0
+            if window >= self.limit_s / 2 and seen["cpu"] - cpu0 >= self.SPIN_SHARE * window:
+                return "spinning without a heartbeat"
+            return None  # runnable, but the machine gives it no core: starved, not hung
+        if state == "D":
+            return None
+        return "asleep without a heartbeat"
 
 
 @dataclass
@@ -160,8 +236,15 @@ class Peer:
         box = getattr(self.boards["telemetry"], me)
 
         def emit(topic: str, t_ns: int, msg: dict) -> None:
-            if not box.send([topic, int(t_ns), msg], wait_s=self._send_wait_s):
-                raise TimeoutError(f"{me}: the recorder stopped reading telemetry")
+            item = [topic, int(t_ns), msg]
+            if box.send(item):
+                return
+            # the recorder is behind: wait for room, beating (waiting is not hanging)
+            give_up = time.monotonic() + self._send_wait_s
+            while not box.send(item, wait_s=min(_ROOM_LOOK_S, self._send_wait_s)):
+                if time.monotonic() > give_up:
+                    raise TimeoutError(f"{me}: the recorder stopped reading telemetry")
+                self.beat()
 
         self._send_wait_s = WAIT_S  # FLUSH_S once the rig is stopping
 
@@ -172,6 +255,7 @@ class Peer:
         # DSPs' heartbeats from there)
         self.on_wait: Callable[[], None] | None = None
         self._hb = getattr(self.clock, f"hb_{me}")
+        getattr(self.clock, f"pid_{me}").put(os.getpid())  # for the watchdogs' judge
         self._asleep = {p: getattr(self.clock, f"asleep_{p}") for p in spec.bells
                         if p != "recorder"}
         self._wm = {p: getattr(self.clock, f"wm_{p}") for p in self._asleep}

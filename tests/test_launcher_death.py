@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from rig.recorder import is_finished, read_channels, read_config
-from servo_dsp.main import STOP_RECORD
+from servo_dsp.main import OVERLOADED, STOP_RECORD
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -59,13 +59,22 @@ def _state(pid: int) -> str:
         return f.read().rsplit(")", 1)[1].split()[0]
 
 
-def _wait_for_ticks(pid: int, ticks: int, timeout_s: float = 90.0) -> list[int]:
-    """Until the rig of launcher pid has run `ticks` servo ticks; returns its processors."""
+def _wait_for_ticks(proc: subprocess.Popen, ticks: int, timeout_s: float = 90.0
+                    ) -> list[int]:
+    """Until the rig of launcher proc has run `ticks` servo ticks; returns its processors.
+    A wall-clock run that safe-stopped on its own first because this machine could not
+    keep real time skips the test (the interlocks working, not what is under test)."""
     from shared.board import Board
     from shared.boards import layouts
 
+    pid = proc.pid
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            err = proc.stderr.read()
+            if OVERLOADED in err:
+                pytest.skip(f"this machine could not keep real time: {err.strip()}")
+            raise AssertionError(f"the rig ended before tick {ticks}: {err}")
         names = glob.glob(f"/dev/shm/rig{pid}_*_clock")
         if names:
             try:
@@ -73,7 +82,7 @@ def _wait_for_ticks(pid: int, ticks: int, timeout_s: float = 90.0) -> list[int]:
             except FileNotFoundError:
                 continue
             try:
-                while time.monotonic() < deadline:
+                while time.monotonic() < deadline and proc.poll() is None:
                     if int(clock.wm_servo_dsp.read()[0]) >= ticks:
                         kids = _children(pid)
                         assert len(kids) == 4, kids
@@ -104,10 +113,14 @@ def test_a_killed_launcher_leaves_a_safe_stop_no_process_no_segment_and_a_log(
         proc = _start(out, *CLOCKS[clock])
         kids: list[int] = []
         try:
-            # far enough in for the log to hold a whole chunk or more (about 2 MB of
-            # telemetry is in the recorder's hands before its first chunk is on disk)
-            kids = _wait_for_ticks(proc.pid, (3000 if clock == "virtual" else 1000)
-                                   + 100 * rep)
+            kids = _wait_for_ticks(proc, 500 + 100 * rep)
+            # far enough in for the log to hold a whole chunk or more (the recorder holds
+            # some MB of telemetry before its first chunk is on disk)
+            give_up = time.monotonic() + 60
+            while time.monotonic() < give_up and (
+                    not (out / "run.mcap.part").exists()
+                    or (out / "run.mcap.part").stat().st_size < 2_500_000):
+                time.sleep(0.01)
             # what `timeout -s KILL` and `kill -9 -PGID` do (the processors have groups
             # of their own, so the group kill reaches the launcher alone)
             if whom == "group":
@@ -115,6 +128,11 @@ def test_a_killed_launcher_leaves_a_safe_stop_no_process_no_segment_and_a_log(
             else:
                 os.kill(proc.pid, signal.SIGKILL)
             proc.wait(10)
+            if proc.returncode != -signal.SIGKILL:  # it ended on its own first
+                err = proc.stderr.read()
+                if OVERLOADED in err:
+                    pytest.skip(f"this machine could not keep real time: {err.strip()}")
+                raise AssertionError(f"the rig ended before the kill: {err}")
             give_up = time.monotonic() + 2.0
             while any(_alive(k) for k in kids) and time.monotonic() < give_up:
                 time.sleep(0.01)
@@ -140,7 +158,7 @@ def test_sigterm_and_sighup_take_the_ctrl_c_path(tmp_path, sig):
     proc = _start(tmp_path, "--cycles", "20")
     kids: list[int] = []
     try:
-        kids = _wait_for_ticks(proc.pid, 100)
+        kids = _wait_for_ticks(proc, 100)
         os.killpg(proc.pid, sig)  # `timeout`, systemd, a closed terminal
         _, err = proc.communicate(timeout=60)
     finally:
@@ -162,7 +180,7 @@ def test_ctrl_z_stops_the_processors_with_the_launcher_and_a_continued_run_compl
     proc = _start(tmp_path, "--cycles", "3")
     kids: list[int] = []
     try:
-        kids = _wait_for_ticks(proc.pid, 100)
+        kids = _wait_for_ticks(proc, 100)
         os.kill(proc.pid, signal.SIGTSTP)  # what the shell's Ctrl-Z sends
         give_up = time.monotonic() + 10
         while time.monotonic() < give_up and not all(
