@@ -92,6 +92,10 @@ def run_processes(cfg: dict, out_dir: Path | None,
         from rig.inline import InlineRig
 
         InlineRig(cfg).prime()
+        # the collection before the fork (below) here, before the boards: it takes a
+        # tenth of a second or more, and until the processors run a kill of this process
+        # leaves the boards behind
+        gc.collect()
         for name, parts in lay.items():
             try:
                 boards[name] = Board.create(f"{token}_{name}", parts)
@@ -109,8 +113,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
         # child then never walks them, and its writes to their headers no longer copy
         # every page of the launcher's heap into each child (366 -> 233 MiB of PSS for
         # the default run). Unfrozen here once they are started: a launcher that runs
-        # many rigs (the benches) still collects its cycles.
-        gc.collect()
+        # many rigs (the benches) still collects its cycles. (Collected above.)
         gc.freeze()
         try:
             for name, (fn, args) in targets.items():

@@ -237,7 +237,7 @@ class Peer:
 
         def emit(topic: str, t_ns: int, msg: dict) -> None:
             item = [topic, int(t_ns), msg]
-            if box.send(item):
+            if box.send(item, wait_s=0.0):  # (no wait_s would write over unread bytes)
                 return
             # the recorder is behind: wait for room, beating (waiting is not hanging)
             give_up = time.monotonic() + self._send_wait_s

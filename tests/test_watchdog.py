@@ -150,3 +150,24 @@ def test_a_force_dsp_stopped_by_a_signal_is_still_detected_under_the_virtual_clo
         run_processes(cfg, tmp_path)
     assert e.value.process == "force_dsp" and "host's executive" in str(e.value)
     assert time.monotonic() - t0 < 60
+
+
+def test_a_recorder_stalled_for_seconds_holds_the_rig_up_and_loses_nothing():
+    """The launcher's recording loop stops for 5 s (longer than the DSP watchdog): the
+    telemetry mailboxes fill, every processor waits for room, beating, and nothing is
+    written over: the log is the inline run's, message for message."""
+    from rig.inline import run_inline
+    from rig.recorder import channels_equal
+
+    cfg = _cfg("run.duration_s=12.0")
+    stalled: list[int] = []
+
+    def stall(k: int, n: int) -> None:
+        if k >= 250 and not stalled:
+            stalled.append(k)
+            time.sleep(5.0)
+
+    messages, _ = run_processes(cfg, None, progress=stall)
+    assert stalled
+    oracle, _ = run_inline(cfg, None)
+    assert channels_equal(messages, oracle) == []
