@@ -316,23 +316,45 @@ _checked_plan = api.checked_plan
 _make_out = api.make_out
 
 
+COMPILING = "rig: compiling the kernels (first run after an install or an edit)"
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from shared.jitcache import watch_compiles
+
+    counting = ["ticks"]  # what the progress line counts: kernels while numba compiles
+
     with tqdm(total=None, desc="rig", unit="tick", file=sys.stderr, disable=None,
               leave=False) as bar:
+        def compiled(done: int, of: int) -> None:
+            if counting[0] != "kernels":
+                counting[0] = "kernels"
+                bar.unit = "kernel"
+                bar.set_description(COMPILING, refresh=False)
+                bar.reset(total=of)
+            bar.total = of
+            bar.update(done - bar.n)
+
         def progress(k: int, n: int) -> None:
+            if counting[0] != "ticks":  # the kernels are compiled: the run's ticks now
+                counting[0] = "ticks"
+                bar.unit = "tick"
+                bar.set_description("rig", refresh=False)
+                bar.reset(total=n)
             if bar.total is None:
                 bar.total = n
             if k % 25 == 0 or k == n:
                 bar.update(k - bar.n)
 
         try:
-            r = api.run(args.experiment, args.mode, args.control, args.clock,
-                              args.zeta, args.overrides, args.out, speed=args.speed,
-                              force=args.force, force_rate=args.force_rate,
-                              cycles=args.cycles, seed=args.seed, config=args.config,
-                              inject=args.inject, progress=progress, live=args.live)
+            with watch_compiles(compiled):  # a first run says so while numba compiles
+                r = api.run(args.experiment, args.mode, args.control, args.clock,
+                            args.zeta, args.overrides, args.out, speed=args.speed,
+                            force=args.force, force_rate=args.force_rate,
+                            cycles=args.cycles, seed=args.seed, config=args.config,
+                            inject=args.inject, progress=progress, live=args.live)
         except RigFaultError as e:
             print(f"error: rig run: {e}", file=sys.stderr)
             return 1
