@@ -216,7 +216,8 @@ def _add_latency_parser(sub: argparse._SubParsersAction) -> None:
         "both clock reads in one process. Register and ring readers spin (yielding the core "
         "after 50 us without a record); Pipe and Queue readers block in the kernel. Ring "
         "throughput: one process writes records one at a time, flat out, another reads them "
-        "all; records delivered per second and records lost. The figures depend on this "
+        "all (yielding the core while there is nothing to read); records delivered per "
+        "second and records lost. The figures depend on this "
         "machine and its load. See docs/rig.md, \"Latency benchmark\".")
     lat.add_argument("--round-trips", type=_positive_int(), default=2000,
                      metavar="N", help="timed round trips per transport and record size "

@@ -11,20 +11,23 @@ two ends are pinned to two different CPUs (the same two for every transport): tw
 spinners that the scheduler put on one core would measure its time slice.
 
 How each side waits (the same policy for both DPRAM transports):
-- register, ring: spin on the primitive's own read (Register.read, RingReader.read);
-  after SPIN_NS without a record, yield the core between looks (sched_yield), so another
-  process on that core is not starved; every wait bounded by a timeout. A latency
-  benchmark measures the hand-over, not the scheduler's wake-up; the rig itself polls
-  like this when it knows its producer is busy (docs/rig.md, "Waiting").
+- register, ring: spin on the primitive's own read of the record's bytes into a buffer
+  (Register.read_into; RingReader.read_one, the rig's per-tick hand-off); after SPIN_NS
+  without a record, yield the core between looks (sched_yield), so another process on
+  that core is not starved; every wait bounded by a timeout. A latency benchmark
+  measures the hand-over, not the scheduler's wake-up; the rig itself polls like this
+  when it knows its producer is busy (docs/rig.md, "Waiting").
 - pipe, pipe_bytes, queue: block in the kernel (Connection.poll with a timeout, then recv;
   Queue.get with a timeout), as a user of those classes does. pipe and queue send the
   numpy record itself (pickled); pipe_bytes sends its raw bytes (no pickling), to show
   how much of a pipe's cost is pickling and how much the kernel.
 
 Throughput: one process writes records into a Ring one at a time as fast as it can,
-another reads them all with a RingReader, spinning (both unpinned); records delivered per
-second from the writer's first write to the reader's receipt of the last record, and the
-records the reader lost.
+another reads them all with a RingReader, looking again at once while there are records
+and yielding the core (sched_yield) when there are none (both unpinned: on a busy machine
+they share a core for a while, and a reader spinning on an empty ring would take the
+writer's time); records delivered per second from the writer's first write to the
+reader's receipt of the last record, and the records the reader lost.
 
 Every process started here is joined with a timeout and killed if it overstays; every
 segment is unlinked in a finally."""
@@ -346,6 +349,8 @@ def _ring_reader_main(name: str, dt: np.dtype, slots: int, records: int,
             deadline = time.monotonic_ns() + int(WAIT_S * 1e9)
         elif time.monotonic_ns() > deadline:
             raise BenchmarkError("the ring writer stopped writing")
+        else:  # nothing new: let the writer run if it shares this core (unpinned, it may)
+            os.sched_yield()
         if pause_s:
             time.sleep(pause_s)  # a deliberately slow reader
     end_ns = time.monotonic_ns()
@@ -370,11 +375,12 @@ def _result(conn: Connection, proc: mp.Process, limit_s: float) -> dict:
 def ring_throughput(records: int, size: int = 64, slots: int = 4096,
                     reader_pause_s: float = 0.0) -> dict:
     """One writer process puts `records` records into a Ring of `slots` slots one at a
-    time, flat out; one reader process takes them all (spinning, or sleeping
-    reader_pause_s between reads to be deliberately slow). Returns records/s delivered
-    (from the writer's first write to the reader's receipt of the last) and what the
-    reader saw: received, lost (the RingReader's count) and missing (sequence numbers it
-    never received, counted from the payload: equal to lost if the ring tells the truth)."""
+    time, flat out; one reader process takes them all (yielding the core while the ring
+    is empty, or sleeping reader_pause_s between reads to be deliberately slow). Returns
+    records/s delivered (from the writer's first write to the reader's receipt of the
+    last) and what the reader saw: received, lost (the RingReader's count) and missing
+    (sequence numbers it never received, counted from the payload: equal to lost if the
+    ring tells the truth)."""
     if records < 1:
         raise ValueError(f"records must be >= 1, got {records}")
     dt = record_dtype(size)
