@@ -40,6 +40,7 @@ import multiprocessing as mp
 import os
 import queue as queue_mod
 import secrets
+import struct
 import tempfile
 import time
 from collections.abc import Callable
@@ -57,6 +58,9 @@ RECORD_SIZES = (64, 1024)
 TRANSPORTS = ("register", "ring", "pipe", "pipe_bytes", "queue")
 LABELS = {"register": "DPRAM register", "ring": "DPRAM ring", "pipe": "mp.Pipe",
           "pipe_bytes": "mp.Pipe (bytes)", "queue": "mp.Queue"}
+# the ratio line: each DPRAM transport against a pipe of pickled records and of raw bytes
+RATIOS = (("pipe", "register"), ("pipe_bytes", "register"), ("pipe", "ring"),
+          ("pipe_bytes", "ring"))
 WAIT_S = 10.0  # longest any single wait may take before the benchmark gives up
 _RING_SLOTS = 64  # ping-pong rings: one record in flight, so any size that is > 1
 SPIN_NS = 50_000  # a DPRAM reader spins this long before it starts yielding the core
@@ -69,6 +73,10 @@ class BenchmarkError(RuntimeError):
 class RigLengthError(ValueError):
     """The wall-clock rig cannot run its task in the time asked for (the trajectory
     generator refused it)."""
+
+
+_SEQ_STAMP = struct.Struct("<qq")  # a record's first two fields, as record_dtype lays them out
+_SEQ = struct.Struct("<q")
 
 
 def record_dtype(size: int) -> np.dtype:
@@ -102,35 +110,43 @@ def _spin(poll: Callable[[], object], deadline_ns: int) -> object:
 
 
 class _RegisterEnd:
+    """A register each way; a record moves as its bytes (Register.write, read_into)."""
+
     def __init__(self, tx: Register, rx: Register) -> None:
         self.tx, self.rx, self.last = tx, rx, 0
+        self.into = bytearray(rx.dtype.itemsize)
 
-    def send(self, rec: np.ndarray | np.void) -> None:
-        self.tx.write(rec[0] if isinstance(rec, np.ndarray) else rec)
+    def send(self, rec: bytes | bytearray | np.ndarray) -> None:
+        self.tx.write(rec)
 
-    def _poll(self) -> np.void | None:
-        value, seq = self.rx.read()
+    def _poll(self) -> bytearray | None:
+        seq = self.rx.read_into(self.into)
         if seq == self.last:  # a new sequence number is a new record
             return None
         self.last = seq
-        return value
+        return self.into
 
-    def recv(self, deadline_ns: int) -> np.void:
+    def recv(self, deadline_ns: int) -> bytearray:
         return _spin(self._poll, deadline_ns)
 
 
 class _RingEnd:
+    """A ring each way; a record moves as its bytes (Ring.write, RingReader.read_one: the
+    one-record hand-off the rig's processors make every tick)."""
+
     def __init__(self, tx: Ring, rx: Ring) -> None:
         self.tx, self.reader = tx, RingReader(rx)
+        self.into = bytearray(rx.dtype.itemsize)
 
-    def send(self, rec: np.ndarray) -> None:
+    def send(self, rec: bytes | bytearray | np.ndarray) -> None:
         self.tx.write(rec)
 
-    def _poll(self) -> np.ndarray | None:
-        got = self.reader.read(max_records=1)
-        return got if got.size else None
+    def _poll(self) -> bytearray | None:
+        # one record in flight: read_one() is False only while none is new (a rewritten
+        # slot would count lost, and the record's echo then never comes: "no echo")
+        return self.into if self.reader.read_one(self.into) else None
 
-    def recv(self, deadline_ns: int) -> np.ndarray:
+    def recv(self, deadline_ns: int) -> bytearray:
         return _spin(self._poll, deadline_ns)
 
 
@@ -138,18 +154,16 @@ class _PipeEnd:
     def __init__(self, tx: Connection, rx: Connection, raw: bool, dtype: np.dtype) -> None:
         self.tx, self.rx, self.raw, self.dtype = tx, rx, raw, dtype
 
-    def send(self, rec: np.ndarray) -> None:
+    def send(self, rec: bytes | bytearray | np.ndarray) -> None:
         if self.raw:
-            self.tx.send_bytes(rec.tobytes())
+            self.tx.send_bytes(rec)  # the record's bytes
         else:
-            self.tx.send(rec)
+            self.tx.send(rec)  # the numpy record, pickled
 
-    def recv(self, deadline_ns: int) -> np.ndarray:
+    def recv(self, deadline_ns: int) -> bytes | np.ndarray:
         if not self.rx.poll(max(0, deadline_ns - time.monotonic_ns()) * 1e-9):
             raise TimeoutError
-        if self.raw:
-            return np.frombuffer(self.rx.recv_bytes(), self.dtype)
-        return self.rx.recv()
+        return self.rx.recv_bytes() if self.raw else self.rx.recv()
 
 
 class _QueueEnd:
@@ -257,14 +271,17 @@ def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) ->
         if not ready.wait(WAIT_S):
             raise BenchmarkError(f"{transport} echo process did not start")
         out = np.empty(round_trips, np.int64)
-        rec = np.zeros(1, dt)
+        # the record: its bytes, and a numpy record over them for the transports that
+        # pickle it; the sequence number and the send stamp go in with one struct store
+        rec_bytes = bytearray(dt.itemsize)
+        rec = rec_bytes if transport in ("register", "ring", "pipe_bytes") else \
+            np.frombuffer(rec_bytes, dt)
         timeout_ns = int(WAIT_S * 1e9)
         _pin(a_cpu)
         gc.disable()
         for i in range(1, total + 1):
-            rec["seq"] = i
             t0 = time.monotonic_ns()
-            rec["stamp"] = t0
+            _SEQ_STAMP.pack_into(rec_bytes, 0, i, t0)
             end.send(rec)
             try:
                 back = end.recv(t0 + timeout_ns)
@@ -272,10 +289,10 @@ def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) ->
                 raise BenchmarkError(f"{transport}: no echo within {WAIT_S:.0f} s "
                                      f"(round trip {i})") from None
             t1 = time.monotonic_ns()
-            b = back[0] if isinstance(back, np.ndarray) else back
-            if int(b["seq"]) != i or int(b["stamp"]) != t0:
+            seq, stamp = _SEQ_STAMP.unpack_from(back, 0)
+            if seq != i or stamp != t0:
                 raise BenchmarkError(f"{transport}: echo of round trip {i} came back "
-                                     f"as seq {int(b['seq'])}")
+                                     f"as seq {seq}")
             if i > warmup:
                 out[i - warmup - 1] = t1 - t0
         if was_enabled:
@@ -285,7 +302,7 @@ def ping_pong(transport: str, size: int, round_trips: int, warmup: int = 200) ->
             raise BenchmarkError(f"{transport} echo process did not exit")
         if echo.exitcode != 0:
             raise BenchmarkError(f"{transport} echo process exited with status {echo.exitcode}")
-        del end, back, b
+        del end, back, rec
         return out / 2
     finally:
         os.sched_setaffinity(0, affinity)
@@ -316,15 +333,15 @@ def _ring_writer_main(name: str, dt: np.dtype, slots: int, records: int, ready: 
     gc.disable()
     seg = Segment.attach(name)
     ring = Ring(seg.buf, 0, dt, slots)
-    rec = np.zeros(1, dt)
+    rec = bytearray(dt.itemsize)  # the record's bytes: its sequence number, then zeros
     if not ready.wait(WAIT_S):
         raise BenchmarkError("the ring reader did not start")
     t0 = time.monotonic_ns()
     for i in range(records):  # one record per write, as a DSP publishes its samples
-        rec["seq"] = i
+        _SEQ.pack_into(rec, 0, i)
         ring.write(rec)
     conn.send({"start_ns": t0, "end_ns": time.monotonic_ns()})
-    del ring, rec
+    del ring
     seg.close()
 
 
@@ -499,9 +516,9 @@ def run_latency(round_trips: int = 2000, throughput_records: int = 20_000,
         out["ring_throughput"][str(size)] = ring_throughput(throughput_records, size)
     first = str(sizes[0])
     out["ring_records_per_s"] = out["ring_throughput"][first]["records_per_s"]
-    out["pipe_p50_over_register_p50"] = {
-        str(s): out["pipe"][str(s)]["p50_us"] / out["register"][str(s)]["p50_us"]
-        for s in sizes}
+    for pipe, dpram in RATIOS:  # how many times a DPRAM hand-off is faster than a pipe's
+        out[f"{pipe}_p50_over_{dpram}_p50"] = {
+            str(s): out[pipe][str(s)]["p50_us"] / out[dpram][str(s)]["p50_us"] for s in sizes}
     out["wall_rig"] = None
     if rig_seconds > 0:
         if step:
@@ -527,8 +544,11 @@ def format_markdown(res: dict) -> str:
             r = res[t][s]
             lines.append(f"| {LABELS[t]} | {s} B | {_f(r['p50_us'])} | {_f(r['p99_us'])} | "
                          f"{_f(r['p999_us'])} | {_f(r['max_us'])} |")
-    ratio = ", ".join(f"{v:.1f}x ({s} B)" for s, v in res["pipe_p50_over_register_p50"].items())
-    lines += ["", f"Register p50 below mp.Pipe's by {ratio}.", "",
+    ratios = "; ".join(
+        f"{LABELS[dpram]} below {LABELS[pipe]} by " + ", ".join(
+            f"{v:.1f}x ({s} B)" for s, v in res[f"{pipe}_p50_over_{dpram}_p50"].items())
+        for pipe, dpram in RATIOS)
+    lines += ["", f"p50 ratios: {ratios}.", "",
               "## DPRAM ring throughput (one writer process, one reader process)", "",
               "| record | records/s | MB/s | records | lost |", "|---:|---:|---:|---:|---:|"]
     for s in sizes:

@@ -165,28 +165,36 @@ class Register:
     A plain int64 (a watermark, a heartbeat, a flag: every register of the rig) is read
     and written through memoryview casts of the segment, plain Python ints: a hand-off
     costs a fraction of a microsecond and touches little code, which matters to four
-    processes taking turns on two cores with caches the others keep evicting."""
+    processes taking turns on two cores with caches the others keep evicting. A record
+    moves as its bytes, through a memoryview of the payload: numpy's scalar indexing and
+    np.void copies cost microseconds per record (docs/rig.md, "Latency benchmark")."""
 
     def __init__(self, buf: memoryview, offset: int, dtype: np.dtype) -> None:
         self.dtype = np.dtype(dtype)
-        self._seq = np.ndarray((1,), _U64, buf, offset)
-        self._val = np.ndarray((1,), self.dtype, buf, offset + _ALIGN)
         self._sq = _words(buf, offset, 8, "Q")
         self._int = self.dtype == _I64
         self._vq = _words(buf, offset + _ALIGN, 8, "q") if self._int else None
+        self._vb = _words(buf, offset + _ALIGN, self.dtype.itemsize)  # the payload's bytes
 
     @staticmethod
     def size(dtype: np.dtype) -> int:
         return _ALIGN + _align(np.dtype(dtype).itemsize)
 
-    def write(self, value: np.ndarray | np.void | int) -> None:
+    def write(self, value: np.ndarray | np.void | int | bytes | bytearray | memoryview) -> None:
+        """Publish a record: its bytes (the dtype's itemsize), a one-record array, an
+        np.void, or anything numpy makes a record of; an int for an int64 register."""
         if self._int:
             self.put(int(value))
             return
-        s = int(self._seq[0])
-        self._seq[0] = s + 1  # sync: odd = writing; readers that see it retry
-        self._val[0] = value
-        self._seq[0] = s + 2  # sync: even again, the payload is whole
+        if isinstance(value, np.ndarray) and value.dtype is self.dtype:
+            value = value.tobytes()  # one record's bytes (a copy of 64 B: cheaper than a view)
+        elif not isinstance(value, (bytes, bytearray, memoryview)):
+            value = np.asarray(value, self.dtype).tobytes()  # an np.void, a tuple
+        sq = self._sq
+        s = sq[0]
+        sq[0] = s + 1  # sync: odd = writing; readers that see it retry
+        self._vb[:] = value
+        sq[0] = s + 2  # sync: even again, the payload is whole
 
     def put(self, value: int) -> None:
         """write() of an int64 register."""
@@ -206,19 +214,48 @@ class Register:
                 return value
         return self.read()[0]
 
+    def read_into(self, into: memoryview | bytearray, timeout_s: float = 1.0) -> int:
+        """Copy the record's bytes into `into` (the dtype's itemsize) and return its
+        sequence number (0 = never written): read() without making a numpy record, for a
+        reader that takes the bytes. Retries while a write is in progress, as read()."""
+        sq, vb = self._sq, self._vb
+        s1 = sq[0]  # sync: sample the sequence before the payload
+        if not s1 & 1:
+            into[:] = vb
+            if sq[0] == s1:  # sync: unchanged after the copy, not torn
+                return s1 // 2
+        return self._retry(vb, into, timeout_s)
+
     def read(self, timeout_s: float = 1.0) -> tuple[np.void | int, int]:
         """(a copy of the value, its sequence number: 0 = never written). Retries while a
         write is in progress (spinning, then yielding the core); a writer that stays
         mid-write for timeout_s has died or been stopped: TimeoutError."""
+        if self._int:
+            sq = self._sq
+            s1 = sq[0]  # sync: sample the sequence before the payload
+            if not s1 & 1:
+                value = self._vq[0]
+                if sq[0] == s1:  # sync: unchanged after the copy, not torn
+                    return value, s1 // 2
+            into = bytearray(8)
+            seq = self._retry(self._vq, memoryview(into).cast("q"), timeout_s)
+            return int.from_bytes(into, "little", signed=True), seq
+        data = bytearray(self.dtype.itemsize)
+        seq = self.read_into(data, timeout_s)
+        return np.frombuffer(data, self.dtype)[0], seq
+
+    def _retry(self, payload: memoryview, into: memoryview | bytearray, timeout_s: float) -> int:
+        """The seqlock's slow path: a write is in progress (or was while we copied), so
+        copy again until the sequence is even and unchanged across the copy."""
         deadline = None
         tries = 0
         sq = self._sq
         while True:
             s1 = sq[0]  # sync: sample the sequence before the payload
             if not s1 & 1:
-                value = self._vq[0] if self._int else self._val[0].copy()
+                into[:] = payload
                 if sq[0] == s1:  # sync: unchanged after the copy, not torn
-                    return value, s1 // 2
+                    return s1 // 2
             tries += 1
             if tries > 100:  # the writer may be descheduled mid-write: let it run
                 now = time.monotonic()
@@ -305,15 +342,18 @@ class Ring:
             self._view = self.slots_view()
         return Reservation(self, first, self._view[i:i + n])
 
-    def write(self, records: np.ndarray) -> None:
-        """Append records (any number; a batch larger than the ring keeps its tail)."""
-        recs = records if records.ndim == 1 else records.reshape(-1)
-        if recs.dtype is not self.dtype and recs.dtype != self.dtype:
-            recs = recs.astype(self.dtype)
-        n = recs.size
-        data = recs.tobytes()  # one contiguous copy, in order
-        head = self._hq[0]
+    def write(self, records: np.ndarray | bytes | bytearray) -> None:
+        """Append records: an array of the ring's dtype, or the bytes of whole records
+        (any number; a batch larger than the ring keeps its tail)."""
+        if isinstance(records, np.ndarray):
+            if records.dtype is not self.dtype and records.dtype != self.dtype:
+                records = records.astype(self.dtype)
+            data = records.tobytes()  # one contiguous copy, in order (C order if 2-D)
+        else:
+            data = records
         sq, rb, isz = self._sq, self._rb, self._isz
+        n = len(data) // isz
+        head = self._hq[0]
         if n == 1:  # the usual hand-off: one record
             i = head % self.slots
             sq[i] = -1  # sync: this slot is being rewritten

@@ -35,9 +35,14 @@ def _register_writer(name: str, n: int) -> None:
     seg = Segment.attach(name)
     reg = Register(seg.buf, 0, REC)
     v = np.zeros(1, REC)[0]
-    for i in range(1, n + 1):
-        v["a"], v["b"], v["c"], v["pad"] = i, i, float(i), float(i)
-        reg.write(v)
+    row = np.zeros(1, REC)
+    for i in range(1, n + 1):  # the three forms a record is written in, in turn
+        if i % 3 == 0:
+            v["a"], v["b"], v["c"], v["pad"] = i, i, float(i), float(i)
+            reg.write(v)
+        else:
+            row["a"], row["b"], row["c"], row["pad"] = i, i, float(i), float(i)
+            reg.write(row if i % 3 == 1 else bytearray(row.tobytes()))
     del reg, v
     seg.close()
 
@@ -69,11 +74,48 @@ def test_register_never_returns_a_torn_value(segment):
     assert v["a"] == 200_000 and seq == 200_000 and seen > 10
 
 
+def test_register_bytes_read_never_returns_a_torn_value(segment):
+    reg = Register(segment.buf, 0, REC)
+    p = CTX.Process(target=_register_writer, args=(segment.name, 200_000))
+    p.start()
+    into = bytearray(REC.itemsize)
+    v = np.frombuffer(into, REC)[0]  # a view: each read_into shows through it
+    seen, last = 0, 0
+    deadline = time.monotonic() + 30
+    while p.is_alive() and time.monotonic() < deadline:
+        seq = reg.read_into(into)
+        if seq:
+            assert v["a"] == v["b"] == v["c"] and np.all(v["pad"] == v["c"])
+            assert v["a"] >= last and seq == v["a"]  # forward, and one sequence per write
+            last = int(v["a"])
+            seen += 1
+    _join(p)
+    assert reg.read_into(into) == 200_000 and v["a"] == 200_000 and seen > 10
+
+
+def test_a_ring_written_as_bytes_reads_as_written_as_records(segment):
+    a = Ring(segment.buf, 0, REC, 16)
+    b = Ring(segment.buf, Ring.size(REC, 16), REC, 16)
+    rows = np.zeros(20, REC)
+    rows["a"] = np.arange(20)
+    for i in range(0, 20, 5):
+        a.write(rows[i:i + 5])
+        b.write(rows[i:i + 5].tobytes())
+    b.write(bytearray(rows[:1].tobytes()))  # one record, as the latency benchmark writes it
+    a.write(rows[:1])
+    ra, rb = RingReader(a), RingReader(b)
+    got_a, got_b = ra.read(), rb.read()
+    assert got_a.tobytes() == got_b.tobytes() and got_a["a"].tolist()[-1] == 0
+    assert ra.lost == rb.lost == 5  # 21 written into 16 slots
+
+
 def test_register_read_of_a_writer_that_died_mid_write_times_out(segment):
     reg = Register(segment.buf, 0, REC)
-    reg._seq[0] = 7  # noqa: SLF001  the writer was killed between its two stores
+    reg._sq[0] = 7  # noqa: SLF001  the writer was killed between its two stores
     with pytest.raises(TimeoutError):
         reg.read(timeout_s=0.05)
+    with pytest.raises(TimeoutError):
+        reg.read_into(bytearray(REC.itemsize), timeout_s=0.05)
 
 
 def _ring_writer(name: str, slots: int, n: int, pause_every: int,

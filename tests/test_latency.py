@@ -86,7 +86,7 @@ def _dead_echo(*_args) -> None:
     ready.set()  # says it is ready, then never answers
 
 
-@pytest.mark.parametrize("transport", ["register", "ring", "pipe", "queue"])
+@pytest.mark.parametrize("transport", ["register", "ring", "pipe", "pipe_bytes", "queue"])
 def test_a_peer_that_stops_answering_ends_the_run_and_leaves_nothing(monkeypatch, transport):
     monkeypatch.setattr(latency, "WAIT_S", 0.3)
     monkeypatch.setattr(latency, "_echo_main", _dead_echo)
@@ -110,8 +110,10 @@ def test_json_has_the_documented_keys_and_a_wall_rig_per_process():
             _check_ordered(res[t][s])
     assert res["ring_records_per_s"] > 0
     assert set(res["ring_throughput"]) == {"64", "1024"}
-    for s in ("64", "1024"):
-        assert res["pipe_p50_over_register_p50"][s] > 0
+    for pipe, dpram in latency.RATIOS:
+        for s in ("64", "1024"):
+            assert res[f"{pipe}_p50_over_{dpram}_p50"][s] == pytest.approx(
+                res[pipe][s]["p50_us"] / res[dpram][s]["p50_us"])
     rig = res["wall_rig"]
     assert set(rig) >= {"mode", "sim_time_s", "wall_time_s", "fault", "processes"}
     if rig["fault"] is None:  # a busy machine can make the 4 kHz DSP fall behind
@@ -130,6 +132,8 @@ def test_markdown_is_the_default_and_help_says_how_latency_is_measured():
                 "--rig-seconds", "0", timeout=120)
     assert r.returncode == 0, r.stderr
     assert "| DPRAM register | 64 B |" in r.stdout and "| mp.Queue | 1024 B |" in r.stdout
+    assert "| mp.Pipe (bytes) | 64 B |" in r.stdout
+    assert "DPRAM ring below mp.Pipe (bytes) by" in r.stdout  # the ratio line
     h = run_rig("latency", "--help", timeout=60)
     text = " ".join(h.stdout.split())
     assert "round trip / 2" in text and "CLOCK_MONOTONIC" in text and "spin" in text
