@@ -76,6 +76,7 @@ def test_a_log_alone_gets_its_summary_from_the_log(made, tmp_path):
     assert back.summary["wall_time_s"] is None
 
 
+@pytest.mark.slow
 def test_report_of_a_run_in_memory(tmp_path):
     r = rig.run(clock="inline", set={"run.duration_s": 4.0})
     assert r.path is None and r.mcap is None
@@ -143,6 +144,7 @@ def test_import_rig_loads_nothing_heavy():
     assert {"run", "load", "Run", "sweep", "bench_modes"} <= set(dir(rig))
 
 
+@pytest.mark.slow
 def test_sweep_and_bench_give_dataframes(tmp_path):
     spec = tmp_path / "tiny.toml"
     spec.write_text('[base]\nclock = "inline"\nrun.duration_s = 4.0\n[axes]\nmode = [1, 5]\n')

@@ -117,7 +117,7 @@ def _texts() -> list[Path]:
     folders = repository_folders()
     files = [REPO / "README.md", REPO / "pyproject.toml", REPO / ".ci" / "run"]
     for folder in sorted(folders):
-        for suffix in ("*.py", "*.md", "*.toml"):
+        for suffix in ("*.py", "*.md", "*.toml", "*.ipynb"):
             files += [p for p in (REPO / folder).rglob(suffix)
                       if not any(_ignored(part) for part in p.relative_to(REPO).parts)]
     return [p for p in files if p.is_file()]

@@ -13,6 +13,7 @@ NOTEBOOK = Path(__file__).resolve().parents[1] / "examples" / "transition.ipynb"
 
 
 @pytest.mark.timeout(400)
+@pytest.mark.slow
 def test_the_transition_notebook_runs_and_draws_its_figures(tmp_path):
     nb = nbformat.read(NOTEBOOK, as_version=4)
     client = nbclient.NotebookClient(nb, timeout=240, startup_timeout=60,

@@ -60,6 +60,7 @@ def test_a_contact_run_keeps_its_table(capsys, tmp_path):
     assert ", transition control," in out and "tracking error L2" not in out
 
 
+@pytest.mark.slow
 def test_a_plug_in_laws_report_names_the_plug_in(tmp_path):
     r = rig.run(experiment="impedance-example", clock="inline",
                 set={"run.duration_s": 4.0}, out=tmp_path)
