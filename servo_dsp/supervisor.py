@@ -7,8 +7,11 @@ again. "Stable contact" is ours: the force read has stayed above stable_contact_
 stable_contact_s without a break (a rebound resets the count), i.e. the tip has stopped
 bouncing and is pressing.
 
-Direct switch (the thesis's baseline): the constrained law exactly on the planned contact
-segment A-B, the unconstrained law elsewhere, contact events ignored.
+Direct switch (the thesis's baseline), read two ways (servo.direct_switch): "planned", the
+constrained law exactly on the planned contact segment A-B, the unconstrained law
+elsewhere, contact events ignored; "impact", straight from the unconstrained law to the
+constrained one at the first impact (the same force threshold), with no transition law
+and no trajectory modification, until the plan leaves the surface at B.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class Supervisor:
     def __init__(self, cfg: dict) -> None:
         s = cfg["servo"]
         self.direct = s["control"] == "direct"
+        self.direct_at_impact = s["direct_switch"] == "impact"
         self.impact_N = s["impact_threshold_N"]
         self.stable_N = s["stable_contact_N"]
         self.stable_ticks = max(1, int(math.ceil(s["stable_contact_s"] / s["period_s"] - 1e-9)))
@@ -47,8 +51,14 @@ class Supervisor:
             self.cycle = cycle
             self.law = MOTION
             self._above = 0
-        if self.direct:
+        if self.direct and not self.direct_at_impact:
             self.law = CONSTRAINED if phase == CONTACT else MOTION
+            return _PLAIN[self.law]
+        if self.direct:
+            if phase in (LEAVE, RETURN):
+                self.law = MOTION
+            elif self.law == MOTION and phase in (APPROACH, CONTACT) and f_n > self.impact_N:
+                self.law = CONSTRAINED
             return _PLAIN[self.law]
         if phase in (LEAVE, RETURN):
             self.law = MOTION

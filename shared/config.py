@@ -205,6 +205,7 @@ _CHOICES: dict[str, frozenset[str]] = {
     "task.speed": frozenset({"low", "high"}),
     "task.elbow": frozenset({"up", "down"}),
     "servo.control": frozenset({"transition", "direct"}),
+    "servo.direct_switch": frozenset({"planned", "impact"}),
     "servo.motion_law": frozenset({"adaptive", "computed-torque"}),
     "servo.tangential_model": frozenset({"against", "along"}),
     "impact.elbows": frozenset({"up", "down"}),

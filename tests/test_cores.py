@@ -157,6 +157,19 @@ def test_supervisor_direct_switch_follows_the_plan_only(cfg):
     assert sup.step(LEAVE, 0, 0.0).law == MOTION
 
 
+def test_supervisor_direct_switch_at_impact_skips_the_transition_law(cfg):
+    cfg["servo"]["control"] = "direct"
+    cfg["servo"]["direct_switch"] = "impact"
+    sup = Supervisor(cfg)
+    assert sup.step(1, 0, 0.0).law == MOTION  # approaching, no contact yet
+    d = sup.step(1, 0, 80.0)  # the first impact: straight to the constrained law
+    assert d.law == CONSTRAINED and not d.impact  # no trajectory modification
+    assert sup.step(1, 0, 0.0).law == CONSTRAINED  # a rebound does not switch back
+    assert sup.step(CONTACT, 0, 40.0).law == CONSTRAINED
+    assert sup.step(LEAVE, 0, 40.0).law == MOTION
+    assert sup.step(0, 1, 0.0).law == MOTION  # a new cycle starts in free space
+
+
 @pytest.mark.parametrize("block", ["none", "block"])
 def test_force_dsp_compiled_program_matches_its_steps(cfg, block):
     """sample_and_process (one compiled call once biased) gives the records of sampling,
