@@ -100,6 +100,23 @@ def build_parser() -> argparse.ArgumentParser:
         "short table. With no flags: the straight wall, zeta = 5 mm, low speed, 45 N, mode 5, "
         "transition control, one cycle. Layering: defaults < --experiment < --mode < "
         "--config < the experiment flags < --set.")
+    _add_run_config_flags(run)
+    run.add_argument("--out", default="runs/latest", metavar="DIR",
+                     help="output folder (default runs/latest)")
+    run.add_argument("--json", action="store_true", help="print summary.json on stdout")
+    run.add_argument("--live", nargs="?", const=8765, type=_port, metavar="PORT",
+                     help="serve the run's channels to Foxglove while it runs, on "
+                     "ws://127.0.0.1:PORT (default 8765; 0 takes a free port): in Foxglove, "
+                     "Open connection, Foxglove WebSocket (the live extra)")
+    _add_bench(sub)
+    _add_config_parser(sub)
+    _add_latency_parser(sub)
+    _add_sweep_parser(sub)
+    return parser
+
+
+def _add_run_config_flags(run: argparse.ArgumentParser) -> None:
+    """The flags that make a run's config (rig run, rig config show)."""
     run.add_argument("--experiment", metavar="NAME",
                      help="a named experiment from config/experiments: "
                      + ", ".join(experiments()))
@@ -123,23 +140,34 @@ def build_parser() -> argparse.ArgumentParser:
                      help="task cycles")
     run.add_argument("--seed", type=_positive_int(allow_zero=True), metavar="N",
                      help="noise and burr seed")
-    run.add_argument("--out", default="runs/latest", metavar="DIR",
-                     help="output folder (default runs/latest)")
-    run.add_argument("--json", action="store_true", help="print summary.json on stdout")
-    run.add_argument("--live", nargs="?", const=8765, type=_port, metavar="PORT",
-                     help="serve the run's channels to Foxglove while it runs, on "
-                     "ws://127.0.0.1:PORT (default 8765; 0 takes a free port): in Foxglove, "
-                     "Open connection, Foxglove WebSocket (the live extra)")
     run.add_argument("--inject", action="append", default=[], metavar="PROCESS:ACTION@T",
                      help="break something at simulated time T (repeatable; added to the "
                      "config's inject.events): PROCESS one of plant, force_dsp, host, "
                      "servo_dsp; ACTION one of kill, stop, delay=SECONDS, nan, overrange, "
                      "flood (docs/faults.md)")
     _add_config_flags(run)
-    _add_bench(sub)
-    _add_latency_parser(sub)
-    _add_sweep_parser(sub)
-    return parser
+
+
+def _add_config_parser(sub) -> None:  # noqa: ANN001 - argparse's private subparsers type
+    conf = sub.add_parser("config", help="the config's schema, or a run's resolved config",
+                          description="Print the JSON Schema of a rig config file (every "
+                          "key with its type, range, choices, default and doc; editors that "
+                          "read JSON Schema check config/*.toml with it), or the config a "
+                          "`rig run` with the same flags would run, resolved, as JSON.")
+    what = conf.add_subparsers(dest="what", required=True, parser_class=_Parser)
+    what.add_parser("schema", help="the JSON Schema of a config file")
+    show = what.add_parser("show", help="the resolved config of `rig run` with these flags")
+    _add_run_config_flags(show)
+
+
+def _cmd_config(args: argparse.Namespace) -> int:
+    if args.what == "schema":
+        from shared.config import json_schema
+
+        print(json.dumps(json_schema(), indent=2))
+        return 0
+    print(json.dumps(run_config(args), indent=2))
+    return 0
 
 
 def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers type
@@ -458,7 +486,7 @@ def _cmd_latency(args: argparse.Namespace) -> int:
 
 
 _COMMANDS = {"impact": _cmd_impact, "run": _cmd_run, "bench": _cmd_bench,
-             "latency": _cmd_latency}
+             "latency": _cmd_latency, "config": _cmd_config}
 
 
 def _cmd_report(args: argparse.Namespace) -> int:

@@ -495,3 +495,89 @@ def _check_together(cfg: dict[str, Any]) -> None:
     if np.linalg.cond(np.array(cfg["plant"]["sensor"]["calibration"])) > 1e12:
         raise ConfigError("plant.sensor.calibration: the matrix is singular (the plant "
                           "inverts it to turn the wrench into gauge volts)")
+
+
+def _descriptions() -> dict[str, str]:
+    """Each key's doc: the comment lines just above it in the defaults file (and a comment
+    at the end of its line), which is where config/rig.toml documents every key."""
+    out: dict[str, str] = {}
+    table, notes = "", []
+    for raw in DEFAULTS_FILE.read_text().splitlines():
+        line = raw.strip()
+        if line.startswith("#"):
+            notes.append(line.lstrip("#").strip())
+        elif line.startswith("["):
+            table, notes = line.strip("[] "), []
+        elif "=" in line and not line.startswith(("[", "]", '"')) and line[0].isalpha():
+            name = line.split("=", 1)[0].strip()
+            tail = line.split("#", 1)[1].strip() if " #" in line else ""
+            text = " ".join([*notes, tail]).strip()
+            if text:
+                out[f"{table}.{name}" if table else name] = text
+            notes = []
+        elif not line:
+            notes = []
+    return out
+
+
+def _value_schema(key: str, default: Any) -> dict[str, Any]:
+    """The JSON Schema of one key's value, from its default and the checks above."""
+    if isinstance(default, list):
+        proto = _MAY_BE_EMPTY.get(key, default[0] if default else "")
+        if key in _FREE_LENGTH:
+            s: dict[str, Any] = {"type": "array", "items": _value_schema(key, proto)}
+            if key not in _MAY_BE_EMPTY:
+                s["minItems"] = 1
+            return s
+        return {"type": "array", "prefixItems": [_value_schema(key, d) for d in default],
+                "minItems": len(default), "maxItems": len(default)}
+    if isinstance(default, bool):
+        s = {"type": "boolean"}
+    elif isinstance(default, int):
+        s = {"type": "integer"}
+    elif isinstance(default, float):
+        s = {"type": "number"}
+    else:
+        s = {"type": "string"}
+    if key in _CHOICES:
+        s["enum"] = sorted(_CHOICES[key])
+    if key in _PLUGIN_KEYS:
+        # a built-in name or an import path 'module.path:Name' (checked at start-up)
+        s["pattern"] = r"^([A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*|[a-z]+)$"
+    if key in _RANGES and s["type"] in ("integer", "number"):
+        lo, hi, lo_inclusive = _RANGES[key]
+        if lo is not None:
+            s["minimum" if lo_inclusive else "exclusiveMinimum"] = lo
+        if hi is not None:
+            s["maximum"] = hi
+    return s
+
+
+def json_schema() -> dict[str, Any]:
+    """A JSON Schema (2020-12) of a rig config file: every key of the defaults, optional
+    (a file lays itself over the defaults), with its type, range, choices and the doc
+    comment config/rig.toml gives it; unknown keys are refused, as load_config refuses
+    them. Checks that span several keys (_check_together) are load_config's alone."""
+    docs = _descriptions()
+
+    def table(node: dict[str, Any], prefix: str) -> dict[str, Any]:
+        props: dict[str, Any] = {}
+        for k, v in node.items():
+            key = f"{prefix}{k}"
+            if isinstance(v, dict):
+                if key in _FREE_TABLES:
+                    props[k] = {"type": "object", "description": "the plug-in's own "
+                                "parameters (its Params), checked at start-up"}
+                else:
+                    props[k] = table(v, f"{key}.")
+            else:
+                props[k] = _value_schema(key, v)
+                props[k]["default"] = v
+            if key in docs:
+                props[k]["description"] = docs[key]
+        return {"type": "object", "properties": props, "additionalProperties": False}
+
+    schema = table(defaults(), "")
+    schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
+    schema["title"] = "dpram-rig config (config/rig.toml and files laid over it)"
+    return schema
