@@ -32,11 +32,13 @@ from shared.records import (  # noqa: F401 - FAULT_* re-exported: the servo's co
     TRANSITION,
     to_ns,
 )
+from shared.telemetry import TickRow
 
 _ZERO2 = np.zeros(2)
 _F64 = np.dtype(np.float64)
 _ARRAY, _TWO, isfinite, fsum = np.ndarray, (2,), math.isfinite, math.fsum
 _law_input = LawInput._make
+_tick_row = TickRow._make  # 0.3 us a tick less than TickRow(...) (measured, timeit)
 _N_COLUMNS = len(TICK_COLUMNS)
 
 
@@ -126,8 +128,8 @@ class ServoCore:
             raise PluginError(f"servo.law = {s['law']!r}: building {cls.__name__} raised "
                               f"{type(e).__name__}: {_one_line(e)}") from None
 
-    def tick(self, inp: TickInput) -> tuple[np.ndarray, tuple, list[float] | None]:
-        """(torque, the tick's /servo/tick row in SERVO_TICK order, the law's own telemetry
+    def tick(self, inp: TickInput) -> tuple[np.ndarray, TickRow, list[float] | None]:
+        """(torque, the tick's /servo/tick row (a TickRow), the law's own telemetry
         or None) for tick inp.k; the torque takes effect at t_k + dt. The arithmetic is on
         Python floats (tolist): a numpy scalar costs several times as much per operation."""
         k = min(inp.k, self._rows - 1)
@@ -220,11 +222,11 @@ class ServoCore:
             des = (float(q_d[0]), float(q_d[1]), float(qd_d[0]), float(qd_d[1]))
         est = self._est
         t_k = inp.k * self.period_ns
-        return tau, (
+        return tau, _tick_row((
             inp.k, t_k, t_k + self.dt_ns, law, phase, cycle, q1, q2, qd1, qd2, des[0], des[1],
             des[2], des[3], ev1, ev2, t1, t2, f_n, f_t, self._force[k], inp.force_sample_ns,
             inp.force_window, est[0], est[1], est[2], est[3], est[4], self.fault,
-        ), self._extra
+        )), self._extra
 
     def _law_fault(self, what: str, k: int) -> None:
         """The safe stop for a failed control law, its detail naming the law."""

@@ -11,7 +11,7 @@ from numba import njit
 
 from servo_dsp.core import FAULT_NAMES, FAULT_RIG, ServoCore, TickInput
 from shared.records import FORCE_FIELD, LAW_NAMES, TORQUE, to_ns
-from shared.telemetry import SERVO_EVENTS, SERVO_LAW, SERVO_TICK, law_rows, tick_rows
+from shared.telemetry import SERVO_EVENTS, SERVO_LAW, SERVO_TICK, TickRow, law_rows, tick_rows
 
 Sink = Callable[[str, int, dict], None]
 
@@ -41,7 +41,7 @@ class ServoStage:
         self.core = ServoCore(cfg, table)
         self.table = table
         self.sink = sink
-        self.ticks: list[tuple] = []  # /servo/tick rows not yet sent, SERVO_TICK order
+        self.ticks: list[TickRow] = []  # /servo/tick rows not yet sent
         self.batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
         self.n = table["phase"].size
         self.last_law = -1
@@ -69,14 +69,14 @@ class ServoStage:
         tau, row, extra = self.core.tick(TickInput(k, v[0:2], v[2:4], v[4:7], sample_ns,
                                                    window, estop, int(flags)))
         if clock is not None:
-            row = (*row[:2], clock(), *row[3:])  # out_ns: when it left
+            row = row._replace(out_ns=clock())  # when it left
         self.ticks.append(row)
-        out_ns, law = row[2], row[3]
+        out_ns, law = row.out_ns, row.law
         if extra is not None:
-            self.law_ticks.append((k, row[1], *extra))
+            self.law_ticks.append((k, row.t_ns, *extra))
         if law != self.last_law:
             detail = LAW_NAMES[law]
-            fault = row[-1]
+            fault = row.fault
             if fault:
                 detail += f" ({FAULT_NAMES[fault]})"
                 self.sink(SERVO_EVENTS.topic, out_ns, {

@@ -14,6 +14,7 @@ float64."""
 
 from __future__ import annotations
 
+from collections import namedtuple
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -86,6 +87,8 @@ _TICK_FIELDS = {
     "f_nd": _N, "sample_ns": _I, "window": _I, "beta1": _N, "beta2": _N, "beta3": _N,
     "xi_hat": _N, "e_vfn": _N, "fault": _I,
 }
+# One tick's row as the servo builds it: SERVO_TICK's fields by name, in its order.
+TickRow = namedtuple("TickRow", tuple(_TICK_FIELDS))
 SERVO_TICK = Channel("/servo/tick", "One servo tick: what it read, decided and output",
                      _TICK_FIELDS, batched=True, rows=np.dtype(
                          [(n, np.int64 if k == _I else np.float64)
@@ -129,7 +132,7 @@ def as_message(topic: str, msg: dict | np.ndarray) -> dict:
 
 
 def tick_rows(ticks: list[tuple]) -> np.ndarray:
-    """/servo/tick rows from one tuple per tick, in SERVO_TICK's field order."""
+    """/servo/tick rows from one TickRow (or tuple in SERVO_TICK's field order) per tick."""
     return np.array(ticks, SERVO_TICK.rows)
 
 
