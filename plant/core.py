@@ -18,32 +18,41 @@ from shared.arm import ArmParams, arm_params, saturate
 from shared.records import ANALOG, TRUTH
 from shared.surface import Surface, true_surface
 
-# The chunk kernel takes its constants as one flat array (numba unboxes a NamedTuple
-# argument field by field, microseconds a call): ArmParams, ContactParams, Surface,
-# SensorParams without its seed, then the step, the burr width and the loss gap, then
-# the tool's Mount.
-_N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR, _N_MOUNT = 12, 8, 8, 10, 3
-assert (len(ArmParams._fields), len(ContactParams._fields), len(Surface._fields),
-        len(SensorParams._fields), len(Mount._fields)) == (
-            _N_ARM, _N_CONTACT, _N_SURF, _N_SENSOR + 2, _N_MOUNT)
-assert SensorParams._fields[-2:] == ("seed", "step")
+
+def _fields(nt: type, ints: tuple[str, ...] = ()) -> np.dtype:
+    """The record dtype of a NamedTuple of constants (ints: its integer fields)."""
+    return np.dtype([(f, np.int64 if f in ints else np.float64) for f in nt._fields])
+
+
+# The chunk kernel's constants, by name, in one record (numba unboxes a NamedTuple
+# argument field by field, microseconds a call; a record is one pointer).
+CONSTANTS = np.dtype([
+    ("arm", _fields(ArmParams)), ("contact", _fields(ContactParams)),
+    ("surf", _fields(Surface, ints=("kind",))), ("sensor", _fields(SensorParams, ints=("seed",))),
+    ("mount", _fields(Mount)), ("h", np.float64), ("burr_w", np.float64), ("gap", np.float64),
+])
 
 
 @njit(cache=True)
-def unpack_constants(fp: np.ndarray, seed: int) -> tuple:
-    """(arm, contact, surface, sensor, h, burr width, loss gap, mount) from the flat
-    array."""
-    arm = ArmParams(fp[0], fp[1], fp[2], fp[3], fp[4], fp[5], fp[6], fp[7], fp[8], fp[9],
-                    fp[10], fp[11])
-    cp = ContactParams(fp[12], fp[13], fp[14], fp[15], fp[16], fp[17], fp[18], fp[19])
-    surf = Surface(int(fp[20]), fp[21], fp[22], fp[23], fp[24], fp[25], fp[26], fp[27])
-    sp = SensorParams(fp[28], fp[29], fp[30], fp[31], fp[32], fp[33], fp[34], fp[35],
-                      fp[36], fp[37], seed, fp[38])
-    return arm, cp, surf, sp, fp[39], fp[40], fp[41], Mount(fp[42], fp[43], fp[44])
+def unpack_constants(consts: np.ndarray) -> tuple:
+    """(arm, contact, surface, sensor, h, burr width, loss gap, mount) from the CONSTANTS
+    record consts[0]."""
+    c = consts[0]
+    a, k, f, s, m = c.arm, c.contact, c.surf, c.sensor, c.mount
+    arm = ArmParams(a.p1, a.p2, a.p3, a.l1, a.l2, a.viscous1, a.viscous2, a.coulomb1,
+                    a.coulomb2, a.smoothing, a.tau_max1, a.tau_max2)
+    cp = ContactParams(k.stiffness, k.exponent, k.damping, k.slip_smoothing, k.tangential,
+                       k.runout, k.runout_omega, k.tangential_limit)
+    surf = Surface(f.kind, f.alpha, f.d, f.cx, f.cy, f.radius, f.cos_alpha, f.sin_alpha)
+    sp = SensorParams(s.tip_offset, s.tool_weight, s.tool_com, s.unbalance1, s.unbalance2,
+                      s.tool_omega, s.noise_v, s.ambient, s.warmup_rise, s.warmup_tau,
+                      s.seed, s.step)
+    return (arm, cp, surf, sp, c.h, c.burr_w, c.gap,
+            Mount(m.mass, m.stiffness, m.damping))
 
 
 @njit(cache=True, nogil=True)
-def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
+def _chunk(consts: np.ndarray, state: np.ndarray, tau_a: np.ndarray,
            tau_b: np.ndarray, n_a: int, step0: int, burr_pos: np.ndarray, burr_h: np.ndarray,
            gauge_of_wrench: np.ndarray, bias: np.ndarray, drift: np.ndarray, lp: np.ndarray,
            lp_state: np.ndarray, ring: np.ndarray, ring_pos: np.ndarray,
@@ -55,7 +64,7 @@ def _chunk(fp: np.ndarray, seed: int, state: np.ndarray, tau_a: np.ndarray,
     the ring). Returns (saturated steps, touches, losses). It releases the GIL (the
     longest kernel of a tick): under the inline clock the recorder's writer thread
     compresses and writes meanwhile, not all at close."""
-    arm, cp, surf, sp, h, burr_w, gap, mt = unpack_constants(fp, seed)
+    arm, cp, surf, sp, h, burr_w, gap, mt = unpack_constants(consts)
     n = out.shape[0]
     sat = 0
     a1, a2 = tau_a[0], tau_a[1]
@@ -102,10 +111,12 @@ class Plant:
         self.front_end.process(first)
         self.monitor.update(first)
         fe = self.front_end
-        self._constants = np.array(
-            [*self.arm, *self.contact, *self.surface, *fe.params[:_N_SENSOR], fe.params.step,
-             self.h, self.burr_w, self.monitor.gap, *self.mount], dtype=float)
-        self._seed = fe.params.seed
+        self._constants = np.zeros(1, CONSTANTS)
+        c = self._constants[0]
+        c["arm"], c["contact"], c["surf"] = tuple(self.arm), tuple(self.contact), \
+            tuple(self.surface)
+        c["sensor"], c["mount"] = tuple(fe.params), tuple(self.mount)
+        c["h"], c["burr_w"], c["gap"] = self.h, self.burr_w, self.monitor.gap
         self._touches, self._losses = np.empty(0), np.empty(0)  # the kernel's event buffers
         self.last_truth = np.empty(0, TRUTH)  # the last chunk's steps as truth telemetry rows
 
@@ -144,7 +155,7 @@ class Plant:
             self._touches, self._losses = np.empty(n_steps), np.empty(n_steps)
         fe, mon = self.front_end, self.monitor
         sat, nt, nl = _chunk(
-            self._constants, self._seed, self.state, tau, tau if tau_next is None else tau_next,
+            self._constants, self.state, tau, tau if tau_next is None else tau_next,
             n_steps if tau_next is None else n_first, self.steps, self.burr_pos, self.burr_h,
             fe.gauge_of_wrench, fe.bias, fe.drift, fe.lp, fe._state, fe.lines.ring,
             fe.lines.pos, mon._state, self._touches, self._losses, out, lines["v"],

@@ -153,7 +153,7 @@ def test_chunk_kernel_constants_unpack_to_the_plant_parameters(cfg):
     from plant.core import unpack_constants
 
     plant = Plant(cfg, 12345, np.array([0.3, 1.2]))
-    arm, cp, surf, sp, h, burr_w, gap, mt = unpack_constants(plant._constants, plant._seed)
+    arm, cp, surf, sp, h, burr_w, gap, mt = unpack_constants(plant._constants)
     assert (arm, cp, surf, sp) == (plant.arm, plant.contact, plant.surface,
                                    plant.front_end.params)
     assert (h, burr_w, gap) == (plant.h, plant.burr_w, plant.monitor.gap)
