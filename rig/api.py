@@ -244,23 +244,16 @@ def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
 
 
 def load(path: str | Path) -> Run:
-    """A finished run, from its folder (run.mcap and summary.json, as `rig run --out`
-    writes them) or its .mcap file; a log without summary.json beside it gets its summary
-    computed from the log, less the figures of the machine it ran on (wall time,
-    memory, lateness: None)."""
-    from rig.recorder import read_channels, read_config
+    """A run, from its folder (run.mcap and summary.json, as `rig run --out` writes them,
+    or the run.mcap.part a killed run left) or its .mcap file; a log without summary.json
+    beside it gets its summary computed from the log, less the figures of the machine it
+    ran on (wall time, memory, lateness: None)."""
+    from rig.recorder import RunLogError, read_run
 
-    p = Path(path)
-    mcap = p / "run.mcap" if p.is_dir() else p
-    if not mcap.is_file():
-        raise UsageError(f"rig.load: {path}: no run.mcap there (give a run folder, as `rig "
-                         "run --out DIR` writes, or an .mcap file)")
     try:
-        messages = read_channels(mcap)
-        cfg = read_config(mcap)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
-        raise UsageError(f"rig.load: {mcap}: not a readable run log "
-                         f"({type(e).__name__}: {e})") from None
+        mcap, messages, cfg = read_run(path)
+    except RunLogError as e:
+        raise UsageError(f"rig.load: {e}") from None
     summary_path = mcap.parent / "summary.json"
     summary = None
     if summary_path.is_file():

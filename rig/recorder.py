@@ -233,6 +233,27 @@ def part_path(path: str | Path) -> Path:
 _MAGIC = b"\x89MCAP0\r\n"
 
 
+class RunLogError(ValueError):
+    """A run's log cannot be found or read, worded as one line naming the path."""
+
+
+def read_run(run: str | Path) -> tuple[Path, dict, dict | None]:
+    """(the log's path, its messages by topic, its config) for RUN: a run folder (its
+    run.mcap, or the run.mcap.part a killed run left) or an .mcap file."""
+    path = Path(run)
+    mcap = path / "run.mcap" if path.is_dir() else path
+    if not mcap.is_file() and part_path(mcap).is_file():  # the log of a killed run
+        mcap = part_path(mcap)
+    if not mcap.is_file():
+        raise RunLogError(f"{run}: no run.mcap there (give a run folder, as `rig run "
+                          "--out DIR` writes, or an .mcap file)")
+    try:
+        return mcap, read_channels(mcap), read_config(mcap)
+    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
+        raise RunLogError(f"{mcap}: not a readable run log ({type(e).__name__}: {e})"
+                          ) from None
+
+
 def is_finished(path: str | Path) -> bool:
     """Whether the MCAP at path was finished (it ends with the footer's magic): an
     unfinished one, its writer killed, holds whole chunks up to some point and then a

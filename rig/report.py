@@ -28,7 +28,7 @@ matplotlib.use("Agg")
 from matplotlib.figure import Figure  # noqa: E402 - after the backend is chosen
 
 from host.trajectory import generate  # noqa: E402
-from rig.recorder import is_finished, part_path, read_channels, read_config  # noqa: E402
+from rig.recorder import RunLogError, is_finished, read_run  # noqa: E402
 from rig.summary import concat, law_title, tracking_error_l2  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
@@ -181,19 +181,10 @@ PARTIAL_NOTE = "A partial log: its run did not finish (the launcher was killed)"
 
 def load_run(run: str | Path) -> tuple[RunData, Path]:
     """The run at RUN (a directory with run.mcap, or an .mcap path) and its directory."""
-    path = Path(run)
-    mcap = path / "run.mcap" if path.is_dir() else path
-    if not mcap.is_file() and part_path(mcap).is_file():  # the log of a killed run
-        mcap = part_path(mcap)
-    if not mcap.is_file():
-        raise ReportError(f"{run}: no run.mcap there (give a run directory, as `rig run "
-                          "--out DIR` writes, or an .mcap file)")
     try:
-        messages = read_channels(mcap)
-        cfg = read_config(mcap)
-    except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
-        raise ReportError(f"{mcap}: not a readable run log ({type(e).__name__}: {e})"
-                          ) from None
+        mcap, messages, cfg = read_run(run)
+    except RunLogError as e:
+        raise ReportError(str(e)) from None
     partial = not is_finished(mcap)
     if not messages.get("/servo/tick"):
         raise ReportError(f"{mcap}: the log has no servo ticks"
