@@ -248,30 +248,12 @@ def load(path: str | Path) -> Run:
     or the run.mcap.part a killed run left) or its .mcap file; a log without summary.json
     beside it gets its summary computed from the log, less the figures of the machine it
     ran on (wall time, memory, lateness: None)."""
-    from rig.recorder import RunLogError, read_run
+    from rig.report import ReportError, open_run
 
     try:
-        mcap, messages, cfg = read_run(path)
-    except RunLogError as e:
+        mcap, messages, cfg, summary, _, _ = open_run(path)
+    except ReportError as e:
         raise UsageError(f"rig.load: {e}") from None
-    summary_path = mcap.parent / "summary.json"
-    summary = None
-    if summary_path.is_file():
-        try:
-            summary = json.loads(summary_path.read_text())
-        except (OSError, ValueError) as e:
-            raise UsageError(f"rig.load: {summary_path}: not readable JSON ({e})") from None
-    if cfg is None:
-        if summary is None:
-            raise UsageError(f"rig.load: {mcap}: the log predates the config record and "
-                             "there is no summary.json beside it to rebuild it from")
-        from rig.report import ReportError, _rebuilt_config
-
-        try:
-            cfg = _rebuilt_config(summary)
-        except (ConfigError, KeyError, ValueError, ReportError) as e:
-            raise UsageError(f"rig.load: {summary_path}: cannot rebuild the run's config "
-                             f"({e})") from None
     if summary is None:
         summary = _summary_of_log(cfg, messages)
     return Run(cfg, summary, messages, mcap.parent, mcap=mcap)

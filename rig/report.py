@@ -179,16 +179,15 @@ def _rebuilt_config(summary: dict) -> dict:
 PARTIAL_NOTE = "A partial log: its run did not finish (the launcher was killed)"
 
 
-def load_run(run: str | Path) -> tuple[RunData, Path]:
-    """The run at RUN (a directory with run.mcap, or an .mcap path) and its directory."""
+def open_run(run: str | Path) -> tuple[Path, dict, dict, dict | None, str, bool]:
+    """(the log's path, its messages, the run's config, its summary.json or None, where
+    the config came from: "log" or "summary.json", whether the log is partial) for RUN (a
+    run folder or an .mcap file); ReportError in one line if any of it cannot be had."""
     try:
         mcap, messages, cfg = read_run(run)
     except RunLogError as e:
         raise ReportError(str(e)) from None
     partial = not is_finished(mcap)
-    if not messages.get("/servo/tick"):
-        raise ReportError(f"{mcap}: the log has no servo ticks"
-                          + (" (a partial log: its run did not finish)" if partial else ""))
     summary_path = mcap.parent / "summary.json"
     summary = None
     if summary_path.is_file() and not partial:  # a partial log's summary is another run's
@@ -207,6 +206,15 @@ def load_run(run: str | Path) -> tuple[RunData, Path]:
             raise ReportError(f"{summary_path}: cannot rebuild the run's config ({e})"
                               ) from None
         source = "summary.json"
+    return mcap, messages, cfg, summary, source, partial
+
+
+def load_run(run: str | Path) -> tuple[RunData, Path]:
+    """The run at RUN (a directory with run.mcap, or an .mcap path) and its directory."""
+    mcap, messages, cfg, summary, source, partial = open_run(run)
+    if not messages.get("/servo/tick"):
+        raise ReportError(f"{mcap}: the log has no servo ticks"
+                          + (" (a partial log: its run did not finish)" if partial else ""))
     return run_data(cfg, summary, messages, source, partial), mcap.parent
 
 
@@ -617,6 +625,8 @@ _TABLE = (
     ("filter_delay_s", "filter delay", 1e3, "{:.2f}", "ms"),
     ("peak_normal_force_N", "peak normal force", 1, "{:.1f}", "N"),
     ("rebounds", "rebounds", 1, "{}", ""),
+    ("observed_peak_normal_force_N", "peak normal force as read", 1, "{:.1f}", "N"),
+    ("observed_rebounds", "rebounds as read", 1, "{}", ""),
     ("force_rise_time_s", "force rise time (10-90 %)", 1e3, "{:.1f}", "ms"),
     ("force_overshoot_pct", "force overshoot", 1, "{:.1f}", "%"),
     ("force_error_l2", "force error L2 (constrained law)", 1, "{:.3f}", "N s^1/2"),
