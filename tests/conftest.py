@@ -3,8 +3,11 @@ so no test can hang CI."""
 
 from __future__ import annotations
 
+import glob
+import os
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -44,3 +47,37 @@ def run_wall(cfg: dict, out_dir=None, progress=None):  # noqa: ANN001
         if OVERLOADED in str(e):
             pytest.skip(f"this machine could not keep real time: {e}")
         raise
+
+
+def wait_for_ticks(proc: subprocess.Popen, ticks: int, timeout_s: float = 90.0) -> None:
+    """Until the rig that launcher proc started has run `ticks` servo ticks (its clock
+    board's servo watermark, read from outside as any DPRAM reader would). A rig that
+    ended first fails the test, or skips it when it was a wall-clock run this machine
+    could not keep in real time (the interlocks working, not what is under test)."""
+    from servo_dsp.main import OVERLOADED
+    from shared.board import Board
+    from shared.boards import layouts
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr else ""
+            if OVERLOADED in err:
+                pytest.skip(f"this machine could not keep real time: {err.strip()}")
+            raise AssertionError(f"the rig ended before tick {ticks}: {err}")
+        names = glob.glob(f"/dev/shm/rig{proc.pid}_*_clock")
+        if names:
+            try:
+                clock = Board.attach(os.path.basename(names[0]), layouts(1)["clock"])
+            except FileNotFoundError:
+                continue
+            try:
+                while time.monotonic() < deadline and proc.poll() is None:
+                    if int(clock.wm_servo_dsp.read()[0]) >= ticks:
+                        return
+                    time.sleep(0.01)
+            finally:
+                clock.close()
+        time.sleep(0.02)
+    raise AssertionError(f"the rig of {proc.pid} did not reach tick {ticks} in {timeout_s} s")
+

@@ -20,6 +20,7 @@ import pytest
 
 from rig.recorder import is_finished, read_channels, read_config
 from servo_dsp.main import OVERLOADED, STOP_RECORD
+from tests.conftest import wait_for_ticks
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -59,39 +60,12 @@ def _state(pid: int) -> str:
         return f.read().rsplit(")", 1)[1].split()[0]
 
 
-def _wait_for_ticks(proc: subprocess.Popen, ticks: int, timeout_s: float = 90.0
-                    ) -> list[int]:
-    """Until the rig of launcher proc has run `ticks` servo ticks; returns its processors.
-    A wall-clock run that safe-stopped on its own first because this machine could not
-    keep real time skips the test (the interlocks working, not what is under test)."""
-    from shared.board import Board
-    from shared.boards import layouts
-
-    pid = proc.pid
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            err = proc.stderr.read()
-            if OVERLOADED in err:
-                pytest.skip(f"this machine could not keep real time: {err.strip()}")
-            raise AssertionError(f"the rig ended before tick {ticks}: {err}")
-        names = glob.glob(f"/dev/shm/rig{pid}_*_clock")
-        if names:
-            try:
-                clock = Board.attach(os.path.basename(names[0]), layouts(1)["clock"])
-            except FileNotFoundError:
-                continue
-            try:
-                while time.monotonic() < deadline and proc.poll() is None:
-                    if int(clock.wm_servo_dsp.read()[0]) >= ticks:
-                        kids = _children(pid)
-                        assert len(kids) == 4, kids
-                        return kids
-                    time.sleep(0.01)
-            finally:
-                clock.close()
-        time.sleep(0.02)
-    raise AssertionError(f"the rig of {pid} did not reach tick {ticks} in {timeout_s} s")
+def _wait_for_ticks(proc: subprocess.Popen, ticks: int) -> list[int]:
+    """Until the rig of launcher proc has run `ticks` servo ticks; returns its processors."""
+    wait_for_ticks(proc, ticks)
+    kids = _children(proc.pid)
+    assert len(kids) == 4, kids
+    return kids
 
 
 def _end(proc: subprocess.Popen, kids: list[int] = ()) -> None:

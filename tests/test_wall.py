@@ -19,7 +19,7 @@ from shared.commands import FORCE_DSP_SETTINGS, apply_force_dsp_setup, force_dsp
 from shared.config import CONFIG_DIR, load_config
 from shared.pacing import Pacer
 from shared.process import pss_mib
-from tests.conftest import run_wall
+from tests.conftest import run_wall, wait_for_ticks
 
 PROCESSORS = {"plant", "force_dsp", "host", "servo_dsp"}
 
@@ -148,7 +148,7 @@ def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(t
         [sys.executable, "-m", "rig.cli", "run", "--clock", "wall", "--out", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        _wait_for_ticks(proc.pid, 100)  # into the run
+        wait_for_ticks(proc, 100)  # into the run
         os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
         out, err = proc.communicate(timeout=60)
     finally:
@@ -165,26 +165,3 @@ def test_ctrl_c_during_a_wall_clock_run_stops_it_cleanly_with_the_log_finished(t
     assert any("emergency stop" in m["detail"] for _, m in msgs["/servo/events"])
 
 
-def _wait_for_ticks(pid: int, ticks: int, timeout_s: float = 60.0) -> None:
-    """Until the rig started by process pid has run `ticks` servo ticks (its clock
-    board's servo watermark, read from outside as any DPRAM reader would)."""
-    from shared.board import Board
-    from shared.boards import layouts
-
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        names = glob.glob(f"/dev/shm/rig{pid}_*_clock")
-        if names:
-            try:
-                clock = Board.attach(os.path.basename(names[0]), layouts(1)["clock"])
-            except FileNotFoundError:
-                return
-            try:
-                while time.monotonic() < deadline:
-                    if int(clock.wm_servo_dsp.read()[0]) >= ticks:
-                        return
-                    time.sleep(0.02)
-            finally:
-                clock.close()
-        time.sleep(0.05)
-    raise AssertionError(f"the rig of {pid} did not reach tick {ticks} in {timeout_s} s")
