@@ -60,6 +60,14 @@ def _state(pid: int) -> str:
         return f.read().rsplit(")", 1)[1].split()[0]
 
 
+def _holds_ticks(part: Path) -> bool:
+    """Whether the unfinished log's whole chunks hold any /servo/tick message yet."""
+    try:
+        return bool(part.exists() and read_channels(part).get("/servo/tick"))
+    except Exception:  # noqa: BLE001 - a file being written may not parse yet
+        return False
+
+
 def _wait_for_ticks(proc: subprocess.Popen, ticks: int) -> list[int]:
     """Until the rig of launcher proc has run `ticks` servo ticks; returns its processors."""
     wait_for_ticks(proc, ticks)
@@ -88,13 +96,12 @@ def test_a_killed_launcher_leaves_a_safe_stop_no_process_no_segment_and_a_log(
         kids: list[int] = []
         try:
             kids = _wait_for_ticks(proc, 500 + 100 * rep)
-            # far enough in for the log to hold a whole chunk or more (the recorder holds
-            # some MB of telemetry before its first chunk is on disk)
+            # far enough in for the log's whole chunks to hold servo ticks (the recorder
+            # holds some MB of telemetry before its first chunk is on disk, and which
+            # channels the first chunks hold depends on the order it drains the mailboxes)
             give_up = time.monotonic() + 60
-            while time.monotonic() < give_up and (
-                    not (out / "run.mcap.part").exists()
-                    or (out / "run.mcap.part").stat().st_size < 2_500_000):
-                time.sleep(0.01)
+            while time.monotonic() < give_up and not _holds_ticks(out / "run.mcap.part"):
+                time.sleep(0.05)
             # what `timeout -s KILL` and `kill -9 -PGID` do (the processors have groups
             # of their own, so the group kill reaches the launcher alone)
             if whom == "group":
