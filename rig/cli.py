@@ -394,15 +394,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from rig.summary import law_title
 
     d = summary["sample_delay_s"]
+    surface = r.config["plant"]["contact"]["surface"]
+    where = {"wall": f"zeta {summary['zeta_m'] * 1e3:.1f} mm", "cylinder": "cylinder",
+             "none": "no workpiece"}[surface]
     print(f"{summary['experiment']}: mode {summary['mode']}, {law_title(r.config)}, "
-          f"zeta {summary['zeta_m'] * 1e3:.1f} mm, {summary['clock']} clock, "
+          f"{where}, {summary['clock']} clock, "
           f"{summary['sim_time_s']:.1f} s simulated in {summary['wall_time_s']:.2f} s "
           f"(after {summary['startup_s']:.2f} s of start-up)")
     for key, label, fmt in _RUN_ROWS:
         v = summary[key]
         print(f"  {label:<18} {'-' if v is None else fmt.format(v)}")
     l2 = summary.get("tracking_error_l2")
-    if l2 and r.config["plant"]["contact"]["surface"] == "none":  # free motion: tracking
+    if l2 and surface == "none":  # free motion: tracking
         print("  tracking error L2 per cycle (1, 2, ...)")
         for key, label, scale in (("tip_m", "tip mm s^1/2", 1e3),
                                   ("q1_rad", "q1 mrad s^1/2", 1e3),
