@@ -374,6 +374,7 @@ class BenchOutcome:
 
 
 def run_bench(kind: str, *, contacts: int = 20, force_rates: Sequence[float] | None = None,
+              cycles: int = 3,
               clock: str = "virtual", seed: int = 1,
               set: Mapping[str, Any] | Iterable[str] | None = None,  # noqa: A002
               config: Sequence[str | Path] = (), out: str | Path | None = None,
@@ -398,7 +399,8 @@ def run_bench(kind: str, *, contacts: int = 20, force_rates: Sequence[float] | N
         else:
             for speed in ("low", "high"):
                 files = [CONFIG_DIR / "experiments" / "wall-transition.toml", *config]
-                checked_plan(load_config(files, [*sets, f"task.speed={speed}"]),
+                checked_plan(load_config(files, [*sets, f"task.speed={speed}",
+                                                 f"task.cycles={cycles}"]),
                              f"{who}: {speed} speed")
     except ConfigError as e:
         raise UsageError(str(e)) from None
@@ -421,7 +423,7 @@ def run_bench(kind: str, *, contacts: int = 20, force_rates: Sequence[float] | N
 
                 written = list(save_mode_plots(results, out_dir))
         else:
-            rows = bench.bench_transition(runner, seed, sets, config, tick)
+            rows = bench.bench_transition(runner, seed, sets, config, tick, cycles)
             table, findings = bench.transition_markdown(rows), bench.transition_findings(rows)
             if out_dir is not None:
                 from rig.bench_plots import save_transition_plot
@@ -457,14 +459,16 @@ def bench_modes(contacts: int = 20, force_rates: Sequence[float] | None = None, 
     return _frame_of(res.rows, "rig.bench_modes")
 
 
-def bench_transition(*, clock: str = "virtual", seed: int = 1,
+def bench_transition(*, cycles: int = 3, clock: str = "virtual", seed: int = 1,
                      set: Mapping[str, Any] | Iterable[str] | None = None,  # noqa: A002
                      config: Sequence[str | Path] = (), out: str | Path | None = None
                      ) -> pd.DataFrame:
     """`rig bench transition`: direct switch against transition control over zeta and
-    speed, one row per run; out given, its files are written there too."""
+    speed, `cycles` cycles each (the thesis's records show three), one row per run; out
+    given, its files are written there too."""
     _pandas("rig.bench_transition")
-    res = run_bench("transition", clock=clock, seed=seed, set=set, config=config, out=out)
+    res = run_bench("transition", cycles=cycles, clock=clock, seed=seed, set=set,
+                    config=config, out=out)
     return _frame_of(res.rows, "rig.bench_transition")
 
 

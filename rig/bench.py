@@ -5,7 +5,8 @@ modes       the five integration modes on the wall-transition task, each over ma
             jittered by a fraction of a millimetre and the force clock's phase drawn
             uniformly, both seeded), against the thesis's delay formulas (docs/model.md, "The five
             integration modes");
-transition  transition control against direct switch over zeta and both speeds.
+transition  transition control against direct switch over zeta and both speeds, three
+            cycles each (the thesis's records).
 
 Each contact is a full rig run (the virtual clock by default), cut off once the contact
 has settled (run.duration_s): what happens after does not enter these figures.
@@ -268,20 +269,35 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
 
 
 TRANSITION_ZETAS_M = (0.0, 0.0025, 0.005, 0.0075)
+# The thesis's records of the complete task show three cycles; a controller whose state
+# carries from one cycle to the next (the unconstrained law's adaptive estimates) shows
+# what it does over them.
+TRANSITION_CYCLES = 3
+
+
+def estimate_drift(s: dict, beta0: Sequence[float]) -> float | None:
+    """The largest relative change of the adaptive estimates over the run (|beta_hat -
+    beta0| / beta0): how far the unconstrained law's adaptation has drifted."""
+    b = s.get("beta_hat_final")
+    if b is None:
+        return None
+    return float(max(abs(x - x0) / abs(x0) for x, x0 in zip(b, beta0, strict=True)))
 
 
 def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                      files: Sequence[str | Path] = (),
-                     tick: Callable[[], None] | None = None) -> list[dict]:
-    """Direct switch against transition control: every zeta, both speeds (one full cycle
-    each, as the thesis's tables)."""
+                     tick: Callable[[], None] | None = None,
+                     cycles: int = TRANSITION_CYCLES) -> list[dict]:
+    """Direct switch against transition control: every zeta, both speeds, `cycles` full
+    cycles each (the thesis's records show three)."""
     rows = []
     for speed in ("low", "high"):
         for zeta in TRANSITION_ZETAS_M:
             for control in ("transition", "direct"):
                 cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml", *files],
                                   [*overrides, f"task.speed={speed}", f"plant.wall.zeta_m={zeta}",
-                                   f"servo.control={control}", f"run.seed={seed}"])
+                                   f"servo.control={control}", f"run.seed={seed}",
+                                   f"task.cycles={cycles}"])
                 fault = None
                 try:
                     s = summarize(cfg, *runner(cfg))
@@ -293,10 +309,14 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                     fault = str(e)
                     s = summarize(cfg, *e.partial)
                 rows.append({"zeta_m": zeta, "speed": speed, "control": control,
+                             "cycles": cycles,
                              "peak_normal_force_N": s["peak_normal_force_N"],
                              "rebounds": s["rebounds"],
                              "observed_peak_normal_force_N": s["observed_peak_normal_force_N"],
                              "observed_rebounds": s["observed_rebounds"],
+                             "observed_peak_per_cycle_N": s["observed_peak_per_cycle_N"],
+                             "observed_rebounds_per_cycle": s["observed_rebounds_per_cycle"],
+                             "estimate_drift": estimate_drift(s, cfg["servo"]["beta0"]),
                              "force_error_l2": s["force_error_l2"],
                              "switch_s": s["switch_s"],
                              "first_contact_s": s["first_contact_s"], "fault": fault})
@@ -305,29 +325,44 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
     return rows
 
 
+def _per_cycle(x: Sequence[float], fmt: str) -> str:
+    return " / ".join(fmt.format(v) for v in x)
+
+
 def transition_findings(rows: Sequence[dict]) -> list[str]:
     """The thesis's claims, checked against these rows, one line each."""
     out = []
     for speed in ("low", "high"):
         for zeta in TRANSITION_ZETAS_M:
-            if zeta == 0:
-                continue
             tr = next(r for r in rows if r["speed"] == speed and r["zeta_m"] == zeta
                       and r["control"] == "transition")
             di = next(r for r in rows if r["speed"] == speed and r["zeta_m"] == zeta
                       and r["control"] == "direct")
             op_t, op_d = tr["observed_peak_normal_force_N"], di["observed_peak_normal_force_N"]
             ratio = op_d / op_t if op_t > 0 else math.inf
-            ob_t, ob_d = tr["observed_rebounds"], di["observed_rebounds"]
+            per_t, per_d = tr["observed_rebounds_per_cycle"], di["observed_rebounds_per_cycle"]
+            worst_t = max(per_t, default=0)
+            peaks_d = di["observed_peak_per_cycle_N"]
+            # "the peak may not happen at the first impact": a later cycle's clearly higher
+            later = bool(peaks_d) and max(peaks_d) > 1.1 * peaks_d[0]
             fails = ("direct switch FAULTED (" + di["fault"] + ")" if di["fault"]
                      else "direct switch completed")
+            if zeta == 0:
+                thesis = "thesis: about 56 vs 62-74 N, no rebound in either"
+            else:
+                thesis = ("thesis: direct several times higher and bouncing several times, "
+                          "transition at most one bounce a landing")
+            drift = ", ".join("-" if r["estimate_drift"] is None
+                              else f"{100 * r['estimate_drift']:.0f} %" for r in (tr, di))
             out.append(f"{speed} speed, zeta {zeta * 1e3:.1f} mm, as the servo read it: peak "
                        f"transition {op_t:.1f} N vs direct {op_d:.1f} N (direct/transition "
-                       f"{ratio:.2f}, thesis: several times), rebounds {ob_t} vs {ob_d} "
-                       f"(thesis: at most one vs several){'' if ob_t <= 1 else ' (MORE than one)'}"
-                       f"; {fails}; true peak {tr['peak_normal_force_N']:.1f} vs "
-                       f"{di['peak_normal_force_N']:.1f} N, true rebounds {tr['rebounds']} vs "
-                       f"{di['rebounds']}")
+                       f"{ratio:.2f}; direct's peak per cycle {_per_cycle(peaks_d, '{:.0f}')} N"
+                       f"{', over 10 % above the first cycle' if later else ''}), rebounds per "
+                       f"cycle {_per_cycle(per_t, '{}')} vs {_per_cycle(per_d, '{}')}"
+                       f"{'' if worst_t <= 1 else ' (transition: MORE than one a landing)'} "
+                       f"({thesis}); {fails}; adaptive estimates drifted {drift}; true peak "
+                       f"{tr['peak_normal_force_N']:.1f} vs {di['peak_normal_force_N']:.1f} N, "
+                       f"true rebounds {tr['rebounds']} vs {di['rebounds']}")
     return out
 
 
@@ -450,16 +485,22 @@ def modes_markdown(rows: Sequence[dict]) -> str:
 
 
 def transition_markdown(rows: Sequence[dict]) -> str:
-    """The thesis's two tables in one: peak force and rebounds per zeta, speed, control."""
-    lines = ["| speed | zeta mm | control | observed peak N | observed rebounds | true peak N "
-             "| true rebounds | force error L2 (N s^0.5) | fault |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    """The thesis's two tables in one: peak force and rebounds per zeta, speed, control,
+    cycle by cycle."""
+    lines = ["| speed | zeta mm | control | observed peak N | observed peak per cycle N "
+             "| observed rebounds per cycle | true peak N | true rebounds | estimate drift "
+             "| force error L2 (N s^0.5) | fault |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         l2 = "-" if r["force_error_l2"] is None else f"{r['force_error_l2']:.2f}"
+        drift = "-" if r["estimate_drift"] is None else f"{100 * r['estimate_drift']:.0f} %"
+        fault = (r["fault"] or "-").replace("|", "/")
         lines.append(f"| {r['speed']} | {r['zeta_m'] * 1e3:.1f} | {r['control']} "
-                     f"| {r['observed_peak_normal_force_N']:.1f} | {r['observed_rebounds']} "
-                     f"| {r['peak_normal_force_N']:.1f} | {r['rebounds']} | {l2} "
-                     f"| {r['fault'] or '-'} |")
+                     f"| {r['observed_peak_normal_force_N']:.1f} "
+                     f"| {_per_cycle(r['observed_peak_per_cycle_N'], '{:.1f}')} "
+                     f"| {_per_cycle(r['observed_rebounds_per_cycle'], '{}')} "
+                     f"| {r['peak_normal_force_N']:.1f} | {r['rebounds']} | {drift} | {l2} "
+                     f"| {fault} |")
     return "\n".join(lines)
 
 

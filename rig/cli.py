@@ -192,9 +192,13 @@ def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers typ
     trans = kinds.add_parser(
         "transition", help="transition control against direct switch",
         description="Direct switch against transition control over zeta = 0, 2.5, 5 and "
-        "7.5 mm at both speeds, one full cycle each: peak normal force, rebounds and the "
-        "force error L2 norm (the thesis's two summary tables). Writes transition.json, "
-        ".csv, .md and transition.png to --out.")
+        "7.5 mm at both speeds, three full cycles each (the thesis's records): peak normal "
+        "force and rebounds as the servo read them, cycle by cycle, the adaptive estimates' "
+        "drift and the force error L2 norm (the thesis's two summary tables). Writes "
+        "transition.json, .csv, .md and transition.png to --out.")
+    trans.add_argument("--cycles", type=_positive_int(), default=3, metavar="N",
+                       help="cycles of the complete task per run (default 3, as the "
+                       "thesis's records)")
     for p in (modes, trans):
         p.add_argument("--clock", choices=("inline", "virtual", "wall"), default="virtual",
                        help="the clock of every run (default virtual; inline gives the same "
@@ -439,6 +443,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
               disable=None, leave=False) as bar:
         try:
             res = api.run_bench(args.bench, contacts=contacts, force_rates=rates,
+                                cycles=getattr(args, "cycles", 3),
                                 clock=args.clock, seed=args.seed, set=args.overrides,
                                 config=args.config,
                                 out=args.out or f"runs/bench-{args.bench}", tick=bar.update)

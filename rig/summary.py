@@ -142,7 +142,11 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
     # rebounds: losses before each cycle's planned lift-off
     phase, cycle = tick["phase"], tick["cycle"]
     # (observed: from the force the servo read at each tick, over the same windows)
-    rebounds = observed_bounces = 0
+    # and per cycle: the thesis's records run several cycles, and a controller whose
+    # state carries over (the adaptive estimates) can do worse from one to the next
+    rebounds = 0
+    observed_per_cycle: list[int] = []
+    observed_peaks: list[float] = []
     for c in np.unique(cycle):
         rows = np.flatnonzero(cycle == c)
         leave = rows[phase[rows] == LEAVE]
@@ -150,7 +154,8 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         t_leave = tick["t_ns"][leave[0]] if leave.size else tick["t_ns"][rows[-1]] + 1
         rebounds += sum(1 for t in losses if t0 <= t < t_leave)
         window = rows[tick["t_ns"][rows] < t_leave]
-        observed_bounces += observed_rebounds(tick["f_n"][window])
+        observed_per_cycle.append(observed_rebounds(tick["f_n"][window]))
+        observed_peaks.append(observed_peak(tick["f_n"][rows]))
 
     # force transient on the true normal force
     t_truth = truth["t_ns"] * 1e-9 if truth else np.zeros(0)
@@ -223,7 +228,9 @@ def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
         "expected": expected_delays_s(cfg),
         "peak_normal_force_N": peak, "rebounds": rebounds,
         "observed_peak_normal_force_N": observed_peak(tick["f_n"]),
-        "observed_rebounds": observed_bounces,
+        "observed_rebounds": sum(observed_per_cycle),
+        "observed_rebounds_per_cycle": observed_per_cycle,
+        "observed_peak_per_cycle_N": observed_peaks,
         "force_rise_time_s": rise, "force_overshoot_pct": overshoot,
         "force_error_l2": force_l2, "force_error_rms_N": force_rms,
         "normal_error_rms_m": n_rms, "tangential_error_rms_m": t_rms,

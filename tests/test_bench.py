@@ -120,6 +120,10 @@ def test_bench_transition_runs_both_controls_over_every_zeta_and_speed(tmp_path)
         (s, z, c) for s in ("low", "high") for z in bench.TRANSITION_ZETAS_M
         for c in ("transition", "direct")}
     assert "| speed | zeta mm |" in r.stdout and (tmp_path / "transition.png").exists()
+    # three cycles by default, each with its own figures (a 4 s run holds the first)
+    assert all(x["cycles"] == 3 and len(x["observed_rebounds_per_cycle"]) == 1
+               and len(x["observed_peak_per_cycle_N"]) == 1 for x in rows)
+    assert all(x["estimate_drift"] is not None for x in rows)
 
 
 def test_a_bad_force_rate_list_is_refused_with_one_line():

@@ -40,6 +40,34 @@ def test_transition_control_beats_direct_switch_at_5mm(speed):
     assert t["switching_delay_s"] is not None and d["switch_s"] is None
 
 
+def test_the_direct_switchs_adaptation_drifts_in_contact_and_its_landings_worsen():
+    """The direct switch ignores contact, so its unconstrained adaptive law runs while the
+    wall holds the tip (from the early touch to A, and from B until the plan leaves the
+    true wall): the wall's reaction is a torque its regressor does not model, and the
+    adaptation integrates it into beta_hat (parameter drift). The estimates carry into the
+    next cycle, whose landing is worse. Held at beta0 (computed torque) nothing drifts and
+    every cycle lands alike; transition control keeps its estimates."""
+    def three(*sets: str) -> dict:
+        s, _, cfg = run("wall-transition", None, "plant.wall.zeta_m=0.005", "task.cycles=3",
+                        *sets)
+        s["drift"] = max(abs(b - b0) / b0 for b, b0 in
+                         zip(s["beta_hat_final"], cfg["servo"]["beta0"], strict=True))
+        return s
+
+    adaptive = three('servo.control="direct"')
+    held = three('servo.control="direct"', 'servo.motion_law="computed-torque"')
+    transition = three()
+    assert adaptive["drift"] > 1.0 and held["drift"] == 0.0 and transition["drift"] < 0.1
+    peaks = adaptive["observed_peak_per_cycle_N"]
+    assert len(peaks) == 3 and peaks[2] > 1.5 * peaks[0]
+    assert adaptive["observed_rebounds_per_cycle"][2] > adaptive["observed_rebounds_per_cycle"][0]
+    flat = held["observed_peak_per_cycle_N"]
+    assert max(flat) < 1.05 * min(flat)
+    assert max(transition["observed_rebounds_per_cycle"]) <= 1
+    ratio = adaptive["observed_peak_normal_force_N"] / transition["observed_peak_normal_force_N"]
+    assert ratio > 2.0
+
+
 @pytest.mark.parametrize("force", [20.0, 40.0])
 def test_wall_following_regulates_the_normal_force(force):
     s, _, _ = run("wall-following", None, f"task.force_N={force}")
