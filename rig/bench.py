@@ -304,10 +304,8 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                 except RigFaultError as e:
                     # the servo's force interlock tripping is how "unstable" shows; the
                     # row keeps what the run showed up to its safe stop
-                    if e.partial is None:
-                        raise
                     fault = str(e)
-                    s = summarize(cfg, *e.partial)
+                    s = summarize(cfg, *_until_safe_stop(cfg, e))
                 rows.append({"zeta_m": zeta, "speed": speed, "control": control,
                              "cycles": cycles,
                              "peak_normal_force_N": s["peak_normal_force_N"],
@@ -323,6 +321,26 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                 if tick is not None:
                     tick()
     return rows
+
+
+def _until_safe_stop(cfg: dict, e: RigFaultError) -> tuple[dict, dict]:
+    """What a run showed up to the servo's safe stop. The inline clock hands its telemetry
+    over with the fault; the four-process clocks do not, so the same case is run again
+    inline, whose telemetry is the virtual clock's byte for byte (the wall clock's differs
+    by its real delays: the row is then the lock-step run's). Any other fault is raised."""
+    if e.partial is not None:
+        return e.partial
+    if e.process != "servo_dsp":
+        raise e
+    from rig.inline import run_inline
+
+    again = {**cfg, "run": {**cfg["run"], "clock": "inline"}}
+    try:
+        run_inline(again, None)
+    except RigFaultError as inline_fault:
+        if inline_fault.partial is not None:
+            return inline_fault.partial
+    raise e
 
 
 def _per_cycle(x: Sequence[float], fmt: str) -> str:

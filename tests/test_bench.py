@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 from rig import bench
+from rig.faults import RigFaultError
+from rig.summary import summarize
+from shared.config import CONFIG_DIR, load_config
 from tests.conftest import run_rig
 
 MS = 1e-3
@@ -163,3 +166,16 @@ def test_findings_compare_modes_at_their_own_rates_and_pair_contacts():
     by_rate = next(x for x in f if x.startswith("mode 5 by force rate"))
     assert "30-40 Hz 0.0200 N" in by_rate and "its 30-40 Hz content grows" in by_rate
     assert "content does NOT always grow" in next(x for x in f if x.startswith("mode 4 by"))
+
+
+def test_a_safe_stop_under_a_four_process_clock_still_gives_its_row():
+    """The launcher's RigFaultError carries no telemetry; the bench takes what the run
+    showed up to its safe stop from the same case run inline (identical telemetry)."""
+    cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml"],
+                      ["force_dsp.safety_limit_N=20.0", "run.clock=virtual"])
+    messages, facts = bench._until_safe_stop(cfg, RigFaultError("servo_dsp", "safe stop"))
+    s = summarize(cfg, messages, facts)
+    assert s["faults"] and s["observed_peak_normal_force_N"] >= 20.0
+    assert s["sim_time_s"] < 12.0  # it ended at the trip, not at the cycle's end
+    with pytest.raises(RigFaultError, match="plant exited"):
+        bench._until_safe_stop(cfg, RigFaultError("plant", "plant exited with status 9"))
