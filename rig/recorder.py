@@ -248,10 +248,30 @@ def read_run(run: str | Path) -> tuple[Path, dict, dict | None]:
         raise RunLogError(f"{run}: no run.mcap there (give a run folder, as `rig run "
                           "--out DIR` writes, or an .mcap file)")
     try:
-        return mcap, read_channels(mcap), read_config(mcap)
+        messages, cfg = read_channels(mcap), read_config(mcap)
     except Exception as e:  # noqa: BLE001 - any unreadable file is the user's to fix
         raise RunLogError(f"{mcap}: not a readable run log ({type(e).__name__}: {e})"
                           ) from None
+    if cfg is not None and not isinstance(cfg, dict):
+        raise RunLogError(f"{mcap}: its config record is not a config (a JSON object)")
+    _check_payloads(mcap, messages)
+    return mcap, messages, cfg
+
+
+def _check_payloads(mcap: Path, messages: dict) -> None:
+    """Refuse a log whose rig topics carry other messages (another program's log under
+    the same names): every message must hold the fields its channel declares."""
+    declared = {ch.topic: set(ch.fields) for ch in CHANNELS}
+    for topic, msgs in messages.items():
+        want = declared.get(topic)
+        if want is None:
+            continue
+        for _, msg in msgs:
+            missing = want - set(msg) if isinstance(msg, dict) else want
+            if missing:
+                raise RunLogError(f"{mcap}: {topic} holds messages that are not the rig's "
+                                  f"(without {', '.join(sorted(missing)[:4])}"
+                                  f"{', ...' if len(missing) > 4 else ''})")
 
 
 def is_finished(path: str | Path) -> bool:

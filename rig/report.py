@@ -195,6 +195,9 @@ def open_run(run: str | Path) -> tuple[Path, dict, dict, dict | None, str, bool]
             summary = json.loads(summary_path.read_text())
         except (OSError, ValueError) as e:
             raise ReportError(f"{summary_path}: not readable JSON ({e})") from None
+        if not isinstance(summary, dict):
+            raise ReportError(f"{summary_path}: not a run summary (it holds a JSON "
+                              f"{type(summary).__name__}, not an object)")
     source = "log"
     if cfg is None:
         if summary is None:

@@ -135,3 +135,35 @@ def test_a_log_without_the_config_record_is_rebuilt_from_the_summary(run_dir, tm
     paths = write_report(old)
     assert "predates the config record" in (old / "report" / "index.html").read_text()
     assert len(paths) == len(PNGS) + 1
+
+
+@pytest.mark.slow
+def test_a_summary_that_is_not_an_object_or_a_log_of_other_payloads_is_one_line(run_dir,
+                                                                                tmp_path):
+    """A summary.json holding a list, and a log under the rig's topic names whose
+    messages are another program's: one line each, exit 2, no traceback."""
+    listed = tmp_path / "listed"
+    listed.mkdir()
+    shutil.copy(run_dir / "run.mcap", listed / "run.mcap")
+    (listed / "summary.json").write_text("[1, 2]\n")
+    r = run_rig("report", str(listed), "--out", str(tmp_path / "a"), timeout=60)
+    assert r.returncode == 2 and "not a run summary" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+    from mcap.writer import Writer
+
+    from rig.recorder import CONFIG_METADATA, read_config
+
+    other = tmp_path / "other.mcap"
+    with open(other, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata(CONFIG_METADATA, {"json": json.dumps(read_config(run_dir / "run.mcap"))})
+        sid = w.register_schema(name="other", encoding="jsonschema", data=b"{}")
+        ch = w.register_channel(topic="/servo/tick", message_encoding="json", schema_id=sid)
+        for i in range(3):
+            w.add_message(ch, log_time=i, publish_time=i, data=json.dumps({"x": i}).encode())
+        w.finish()
+    r = run_rig("report", str(other), "--out", str(tmp_path / "b"), timeout=60)
+    assert r.returncode == 2 and "not the rig's" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
