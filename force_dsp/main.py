@@ -18,7 +18,7 @@ import numpy as np
 from force_dsp.stage import ForceDspStage
 from shared.analog import BoardLines
 from shared.commands import apply_force_dsp_setup
-from shared.dpram import RingReader, wait_until
+from shared.dpram import Mailbox, Ring, RingReader, wait_until
 from shared.inject import InjectedOutput, Injector
 from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
@@ -33,21 +33,22 @@ _WALL_HISTORY_S = 0.2
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "force_dsp")
     with peer.supervised():
-        cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer))
+        command = peer.reader("command.force_dsp")
+        lines = peer.reader("analog.lines")
+        records = peer.writer("force.records")
+        cfg = apply_force_dsp_setup(spec.cfg, _setup_command(peer, command))
         stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
                               history_s=_WALL_HISTORY_S if peer.wall else 0.0)
-        out = InjectedOutput(peer.boards["force"].records,
-                             Injector(cfg, "force_dsp", peer.sink), "wrench",
+        out = InjectedOutput(records, Injector(cfg, "force_dsp", peer.sink), "wrench",
                              2.0 * cfg["force_dsp"]["safety_limit_N"])
         start = peer.ready()
-        timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
-            _run_virtual(spec, peer, stage, out)
+        timing = _run_wall(spec, peer, stage, out, lines, start) if peer.wall else \
+            _run_virtual(spec, peer, stage, out, lines)
         peer.finish(timing)
 
 
-def _setup_command(peer: Peer) -> dict:
+def _setup_command(peer: Peer, box: Mailbox) -> dict:
     """The host's set-up command: rate, filter and bias come from the executive."""
-    box = peer.boards["command"].force_dsp
     got: list = []
     if not wait_until(lambda: bool(got.extend(box.receive()) or got) or peer.aborted(),
                       WAIT_S, bell=peer.bell):
@@ -57,24 +58,23 @@ def _setup_command(peer: Peer) -> dict:
     return got[0]
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput) -> None:
-    lines = BoardLines(peer.boards["analog"].lines, spec.cfg["plant"]["integration"]["step_s"])
+def _run_virtual(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput,
+                 ring: Ring) -> None:
+    lines = BoardLines(ring, spec.cfg["plant"]["integration"]["step_s"])
     stage.sample_in_place(lines)  # nothing rewrites them while this tick samples them
     for k in range(spec.n_ticks):
-        # the plant has integrated to t_k+1; it is computing once the torque of k is out
-        peer.wait("plant", k + 1, lambda k=k: peer.watermark("servo_dsp") > k)
+        peer.await_tick(k)  # the plant has integrated to t_k+1
         if lines.catch_up():
             raise RuntimeError(f"force_dsp: lost {lines.lost} analog-line rows by tick {k} "
                                "(ring overrun)")
         out.write((k + 1) * stage.T, stage.step(k))
-        peer.publish(k + 1, "host", "servo_dsp")
+        peer.hand_off(k)
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput, start: int
-              ) -> dict:
-    analog = peer.boards["analog"]
-    lines = RingReader(analog.lines)
+def _run_wall(spec: RunSpec, peer: Peer, stage: ForceDspStage, out: InjectedOutput,
+              ring: Ring, start: int) -> dict:
+    lines = RingReader(ring)
     pacer = peer.pacer(start)
     schedule = stage.schedule
     host_bell = spec.bells["host"]

@@ -48,6 +48,25 @@ class ForceDspStage:
         shared.analog.BoardLines says why), not a copy of it."""
         self.lines = lines
 
+    def start(self, bus: dict) -> None:
+        """Before tick 0: the lines at t = 0, if they came as values (inline)."""
+        rows = bus.pop("analog.lines", None)
+        if rows is not None:
+            self.receive(rows)
+
+    def update(self, k: int, bus: dict) -> None:
+        """Lock-step tick k on the ports' values: the lines to t_k+1 in (as values inline;
+        sampled in place on the board otherwise), the records published by t_k+1 out."""
+        rows = bus.pop("analog.lines", None)
+        if rows is not None:
+            self.receive(rows)
+        bus["force.records"] = self.step(k)
+
+    can_stop = False  # (stopped(): never)
+
+    def stopped(self, k: int) -> bool:
+        return False
+
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""
         t1 = (k + 1) * self.T

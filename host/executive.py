@@ -24,19 +24,25 @@ WATCHED = ("force_dsp", "servo_dsp")
 
 
 class Executive:
-    def __init__(self, peer: Peer, start_ns: int) -> None:
-        self.clock = peer.clock
-        self.start_ns = start_ns  # the DSPs sleep until then (wall.start_delay_s)
-        self.estop_line = peer.boards["servo"].estop
+    def __init__(self, peer: Peer) -> None:
+        """Its handles, asked for at start-up."""
+        self.estop_line = peer.writer("servo.estop")
+        self.estop_request = peer.reader("clock.estop_request")
+        self.silent_line = peer.writer("clock.silent_dsp")
         self.limit_s = peer.spec.cfg["run"]["dsp_watchdog_s"]
-        self._hb = {p: getattr(self.clock, f"hb_{p}") for p in WATCHED}
-        self._pid = {p: getattr(self.clock, f"pid_{p}") for p in WATCHED}
+        self._hb = {p: peer.reader(f"clock.hb_{p}") for p in WATCHED}
+        self._pid = {p: peer.reader(f"clock.pid_{p}") for p in WATCHED}
         self.judge = SilenceJudge(self.limit_s)
         self.why: str | None = None
-        now = time.monotonic()
-        self._seen = {p: (self._hb[p].get(), now) for p in WATCHED}
         self.estopped = False
         self.silent: str | None = None
+        self.start(0)
+
+    def start(self, start_ns: int) -> None:
+        """Time starts at start_ns (the DSPs sleep until then: wall.start_delay_s)."""
+        self.start_ns = start_ns
+        now = time.monotonic()
+        self._seen = {p: (self._hb[p].get(), now) for p in WATCHED}
         self._looked = now
 
     def estop(self) -> None:
@@ -47,7 +53,7 @@ class Executive:
 
     def check(self) -> None:
         """Once a tick, and while waiting for a peer."""
-        if self.clock.estop_request.get():
+        if self.estop_request.get():
             self.estop()
         if self.silent is not None:
             return
@@ -68,5 +74,5 @@ class Executive:
                 self.silent, self.why = p, why
                 self.estop()
                 # sync: the launcher's watchdog reads it and names p
-                self.clock.silent_dsp.write(np.int64(PROCESSORS.index(p) + 1))
+                self.silent_line.write(np.int64(PROCESSORS.index(p) + 1))
                 return

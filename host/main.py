@@ -23,7 +23,7 @@ from host.executive import Executive
 from host.stage import HostStage
 from shared.boards import table_to_rows
 from shared.commands import force_dsp_setup
-from shared.dpram import RingReader
+from shared.dpram import Ring, RingReader
 from shared.inject import InjectedOutput, Injector
 from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
@@ -34,20 +34,22 @@ _NO_WRITES = np.zeros(0, FORCE_FIELD)
 
 def main(spec: RunSpec, table: dict) -> None:
     peer = Peer(spec, "host")
-    servo = peer.boards["servo"]
-    servo.table.write(table_to_rows(table))  # the download, before time starts
-    peer.clock.table_rows.write(np.int64(table["phase"].size))
-    peer.boards["command"].force_dsp.send(force_dsp_setup(spec.cfg))  # how to sample
-    spec.bells["force_dsp"].ring()
-    stage = HostStage(spec.cfg, peer.sink)
     with peer.supervised():
+        peer.writer("servo.table").write(table_to_rows(table))  # the download, before time
+        peer.writer("clock.table_rows").write(np.int64(table["phase"].size))  # starts
+        peer.writer("command.force_dsp").send(force_dsp_setup(spec.cfg))  # how to sample
+        spec.bells["force_dsp"].ring()
+        stage = HostStage(spec.cfg, peer.sink)
+        records = peer.reader("force.records")
+        executive = Executive(peer)
+        field = peer.writer("servo.field")
         start = peer.ready()
-        executive = Executive(peer, start)
+        executive.start(start)
         peer.on_wait = executive.check
-        out = _Field(peer, Injector(spec.cfg, "host", peer.sink), executive,
+        out = _Field(field, Injector(spec.cfg, "host", peer.sink), executive,
                      2.0 * spec.cfg["force_dsp"]["safety_limit_N"])
-        timing = _run_wall(spec, peer, stage, out, start) if peer.wall else \
-            _run_virtual(spec, peer, stage, out)
+        timing = _run_wall(spec, peer, stage, out, records, start) if peer.wall else \
+            _run_virtual(spec, peer, stage, out, records)
         peer.finish(timing)
 
 
@@ -55,10 +57,9 @@ class _Field:
     """The servo DPRAM's force field as the host writes it: injected faults corrupt
     writes, and the executive looks round at every write."""
 
-    def __init__(self, peer: Peer, injector: Injector, executive: Executive,
+    def __init__(self, ring: Ring, injector: Injector, executive: Executive,
                  overrange_n: float) -> None:
-        self.out = InjectedOutput(peer.boards["servo"].field, injector, "force",
-                                  overrange_n)
+        self.out = InjectedOutput(ring, injector, "force", overrange_n)
         self.executive = executive
 
     def write(self, t_ns: int, writes: np.ndarray, look: bool = True) -> None:
@@ -70,26 +71,24 @@ class _Field:
             self.executive.estop()
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field) -> None:
-    force = peer.boards["force"]
-    records = RingReader(force.records)
-    peer.publish(0, "servo_dsp")
+def _run_virtual(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field, ring: Ring
+                 ) -> None:
+    records = RingReader(ring)
     for k in range(spec.n_ticks):
-        # the DSP's records to t_k+1; it is computing once the plant is at t_k+1
-        peer.wait("force_dsp", k, lambda k=k: peer.watermark("plant") > k + 1)
+        peer.await_tick(k)  # the DSP's records to t_k+1
         recs = records.read_in_place()  # the DSP writes again only after my hand-off
         if records.lost:
             raise RuntimeError(f"host: lost {records.lost} force records by tick {k} "
                                "(ring overrun)")
         out.write((k + 1) * stage.T, stage.step(k, recs), look=False)
-        peer.publish(k + 1, "servo_dsp", "plant")
+        peer.hand_off(k)
         out.executive.check()
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field, start: int) -> dict:
-    force = peer.boards["force"]
-    records = RingReader(force.records)
+def _run_wall(spec: RunSpec, peer: Peer, stage: HostStage, out: _Field, ring: Ring,
+              start: int) -> dict:
+    records = RingReader(ring)
     pacer = peer.pacer(start)
     poll = stage.core.poll_ns
     forward = stage.core.forward_ns

@@ -28,6 +28,19 @@ class HostStage:
         self.core.prime()
         landed(np.zeros(1, FORCE_FIELD), 0)
 
+    def start(self, bus: dict) -> None:
+        """Before tick 0: no field write is out yet."""
+
+    def update(self, k: int, bus: dict) -> None:
+        """Lock-step tick k on the ports' values: the DSP's records published by t_k+1 in,
+        the field writes landed by t_k+1 out."""
+        bus["servo.field"] = self.step(k, bus["force.records"])
+
+    can_stop = False  # (stopped(): never)
+
+    def stopped(self, k: int) -> bool:
+        return False
+
     def step(self, k: int, records: np.ndarray) -> np.ndarray:
         """Forward records; the field writes landed by t_k+1 (in order)."""
         if records.size:

@@ -17,7 +17,7 @@ import struct
 import numpy as np
 
 from plant.stage import PlantStage
-from shared.dpram import Reservation, RingReader
+from shared.dpram import Reservation, Ring, RingReader
 from shared.inject import Injector, flood
 from shared.process import Peer, RunSpec
 from shared.records import TORQUE, to_ns
@@ -34,11 +34,12 @@ def main(spec: RunSpec) -> None:
     peer = Peer(spec, "plant")
     stage = PlantStage(spec.cfg, spec.q0, spec.qd0, peer.sink)
     overrange_v = 2.0 * spec.cfg["plant"]["sensor"]["adc_range_v"]
-    lines = _Lines(peer, Injector(spec.cfg, "plant", peer.sink), overrange_v)
     with peer.supervised():
+        lines = _Lines(peer, Injector(spec.cfg, "plant", peer.sink), overrange_v)
+        torque = peer.reader("motor.torque")
         start = peer.ready()
-        timing = _run_wall(spec, peer, stage, lines, start) if peer.wall else \
-            _run_virtual(spec, peer, stage, lines)
+        timing = _run_wall(spec, peer, stage, lines, torque, start) if peer.wall else \
+            _run_virtual(spec, peer, stage, lines, torque)
         peer.finish(timing)
 
 
@@ -46,7 +47,8 @@ class _Lines:
     """The plant's outputs to the boards, where injected faults corrupt them."""
 
     def __init__(self, peer: Peer, injector: Injector, overrange_v: float) -> None:
-        self.motor, self.analog = peer.boards["motor"], peer.boards["analog"]
+        self.resolver_ring = peer.writer("motor.resolver")
+        self.lines = peer.writer("analog.lines")
         self.injector = injector
         self.overrange_v = overrange_v
         self.pending: tuple[str, ...] = ()
@@ -59,12 +61,12 @@ class _Lines:
             row = row.copy()
             row["q"] = np.nan
             self.pending = tuple(a for a in self.pending if a != "nan")
-        self.motor.resolver.write(row)
+        self.resolver_ring.write(row)
 
     def reserve(self, n: int) -> Reservation | None:
         """The analog board's next n slots, for the integration to fill in place (None at
         the ring's wrap: the rows are then written as a copy)."""
-        return self.analog.lines.reserve(n)
+        return self.lines.reserve(n)
 
     def analog_rows(self, rows: np.ndarray, reserved: Reservation | None = None) -> None:
         """Publish rows: the reserved slots they were integrated into, or a copy."""
@@ -76,24 +78,23 @@ class _Lines:
         if reserved is not None:
             reserved.commit()
         else:
-            self.analog.lines.write(rows)
+            self.lines.write(rows)
         if "flood" in self.pending and rows.size:
-            flood(self.analog.lines, rows)
+            flood(self.lines, rows)
             self.pending = tuple(a for a in self.pending if a != "flood")
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines) -> None:
-    motor = peer.boards["motor"]
-    torque = RingReader(motor.torque)
+def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines, ring: Ring
+                 ) -> None:
+    torque = RingReader(ring)
     resolver, rows = stage.initial()
     out.analog_rows(rows)
     out.resolver(resolver)
-    peer.publish(1, "servo_dsp", "force_dsp")  # resolver row 0 and the lines at t = 0
+    peer.hand_off(-1)  # resolver row 0 and the lines at t = 0
     T = to_ns(spec.cfg["servo"]["period_s"])
     cmd = memoryview(bytearray(_TORQUE.size))  # each tick's command, copied in
     for k in range(spec.n_ticks):
-        # the torque of tick k; the servo is computing once the host is final to t_k
-        peer.wait("servo_dsp", k, lambda k=k: peer.watermark("host") >= k)
+        peer.await_tick(k)  # the torque of tick k
         whole = torque.read_one(cmd)
         if torque.lost:
             raise RuntimeError(f"plant: lost {torque.lost} torque commands by tick {k} "
@@ -110,18 +111,18 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines) -> N
                                     None if slots is None else slots.rows)
         out.analog_rows(rows, slots)
         out.resolver(resolver)
-        peer.publish(k + 2, "force_dsp", "host")
+        peer.hand_off(k)
         peer.beat()
 
 
-def _run_wall(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines, start: int) -> dict:
-    motor = peer.boards["motor"]
+def _run_wall(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines, ring: Ring,
+              start: int) -> dict:
     cfg = spec.cfg
     h = to_ns(cfg["plant"]["integration"]["step_s"])
     T = to_ns(cfg["servo"]["period_s"])
     chunk_steps = max(1, to_ns(cfg["wall"]["plant_chunk_s"]) // h)
     end = spec.n_ticks * T
-    torque = RingReader(motor.torque, latest_only=True)
+    torque = RingReader(ring, latest_only=True)
     tau = np.zeros(2)
     resolver, rows = stage.initial()  # out before t = 0: the servo's first tick reads it
     out.analog_rows(rows)

@@ -45,6 +45,23 @@ class PlantStage:
         """(resolver at tick 0, analog lines at t = 0)."""
         return self.resolver(0), self.analog()
 
+    def start(self, bus: dict) -> None:
+        """Before tick 0: the resolver reading of tick 0 and the lines at t = 0 out (the
+        plant's tick -1, shared.ports.FIRST_TICK)."""
+        bus["motor.resolver"], bus["analog.lines"] = self.initial()
+
+    def update(self, k: int, bus: dict) -> None:
+        """Lock-step tick k on the ports' values: the servo's torque of tick k in; the
+        resolver reading at t_k+1 and the lines to t_k+1 out (into the slots under
+        "analog.slots", where the binding reserved the board's)."""
+        bus["motor.resolver"], bus["analog.lines"] = self.step(
+            k, bus["motor.torque"]["tau"][0], bus.get("analog.slots"))
+
+    can_stop = False  # (stopped(): never)
+
+    def stopped(self, k: int) -> bool:
+        return False
+
     def step(self, k: int, tau: np.ndarray, lines: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
         """Integrate [t_k, t_k+1) under tau_k-1 then tau_k: (resolver at k+1, analog rows).

@@ -2,7 +2,8 @@
 scheduler with the watermark semantics of the multi-process virtual clock. It is the
 determinism oracle and the speed reference for the multi-process runs.
 
-One iteration per servo tick k, at t_k = k T_s, in data-flow order:
+One iteration per servo tick k, at t_k = k T_s, in data-flow order (shared.ports.CHAIN,
+derived from the ports' table; each stage's update() takes and leaves the ports' values):
 1. servo: reads the resolvers at t_k and the force field as written by t_k, computes
    tau_k (it takes effect at t_k + dt);
 2. plant: integrates [t_k, t_k + dt) under tau_{k-1} and [t_k + dt, t_k+1) under tau_k
@@ -30,9 +31,9 @@ from plant.stage import PlantStage
 from rig.faults import RigFaultError
 from servo_dsp.core import law_class
 from servo_dsp.stage import ServoStage
-from shared.boards import layouts
 from shared.config import ConfigError
 from shared.force_filter import FORCE_DSP, HOST, make_filter
+from shared.ports import CHAIN, port
 from shared.records import to_ns
 from shared.telemetry import RIG_FAULTS, Batcher
 
@@ -63,7 +64,7 @@ def check_timing(cfg: dict) -> None:
     _check_force_dsp(cfg)
     _check_plugins(cfg)
     clock = cfg["run"]["clock"]
-    slots = next(p.slots for p in layouts(1)["analog"] if p.name == "lines")
+    slots = port("analog.lines").size
     if clock == "virtual" and T // h + 1 > slots:
         # the plant writes a whole tick of analog lines before the DSP reads any
         raise ConfigError(f"plant.integration.step_s ({h * 1e-9:g} s): {T // h} plant steps "
@@ -167,25 +168,33 @@ class InlineRig:
         """Run every tick of the table (or the first `ticks`); returns run facts."""
         n_ticks = self.n_ticks if ticks is None else ticks
         wall0 = time.perf_counter()
-        resolver, rows = self.plant.initial()
-        self.dsp.receive(rows)
-        field = None
-        core = self.servo.core
+        # the processors in the order a tick runs them (derived from the ports' table);
+        # the boards are a dict of the ports' values, each written before it is read
+        by_name = {"plant": self.plant, "force_dsp": self.dsp, "host": self.host,
+                   "servo_dsp": self.servo}
+        chain = [by_name[p] for p in CHAIN]
+        bus: dict = {}
+        for proc in chain:
+            proc.start(bus)
+        updates = [proc.update for proc in chain]
+        # those that can end the run (the servo's safe stop), checked after their update
+        stops = [proc.stopped if proc.can_stop else None for proc in chain]
+        steps = list(zip(updates, stops, strict=True))
         for k in range(n_ticks):
-            torque = self.servo.step(k, resolver, field)             # 1. servo, at t_k
-            if core.stopped(k):  # a safe stop has held zero torque long enough
-                n_ticks = k + 1
-                break
-            resolver, rows = self.plant.step(k, torque["tau"][0])    # 2. plant to t_k+1
-            self.dsp.receive(rows)
-            records = self.dsp.step(k)                               # 3. force DSP
-            writes = self.host.step(k, records)                      # 4. host
-            field = writes[-1:] if writes.size else None
-            if progress is not None:
-                progress(k + 1, n_ticks)
+            for update, stopped in steps:
+                update(k, bus)
+                if stopped is not None and stopped(k):
+                    break
+            else:
+                if progress is not None:
+                    progress(k + 1, n_ticks)
+                continue
+            n_ticks = k + 1
+            break
         self.servo.flush()
         T = self.cfg["servo"]["period_s"]
         p = self.plant.plant
+        core = self.servo.core
         return {"loop_time_s": time.perf_counter() - wall0, "sim_time_s": n_ticks * T,
                 "saturated_steps": p.saturated_steps, "impacts": core.impacts,
                 "counters": self.servo.counters(), "fault": core.fault_detail or None}

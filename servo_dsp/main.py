@@ -35,18 +35,19 @@ OVERLOADED = "the plant fell behind real time: it stopped, or this machine is ov
 
 def main(spec: RunSpec) -> None:
     peer = Peer(spec, "servo_dsp")
-    servo = peer.boards["servo"]
     built: list[ServoStage] = []  # the stage, once there is one to stop
     now = [lambda: 0]  # rig time now, for a safe stop under an abort
     peer.on_orphan.append(lambda seen_ns: _stop_orphaned(peer, built, now[0](), seen_ns))
     with peer.supervised(on_abort=lambda: built and _stop_under_abort(peer, built[0],
                                                                       now[0]())):
-        if not wait_until(lambda: peer.aborted() or int(peer.clock.table_rows.read()[0]) > 0,
+        table_rows = peer.reader("clock.table_rows")
+        if not wait_until(lambda: peer.aborted() or int(table_rows.read()[0]) > 0,
                           WAIT_S, bell=peer.bell):
             raise TimeoutError("servo_dsp: no trajectory table was downloaded")
         if peer.aborted():
             raise Aborted
-        table = rows_to_table(RingReader(servo.table).read(), spec.cfg["servo"]["period_s"])
+        table = rows_to_table(RingReader(peer.reader("servo.table")).read(),
+                              spec.cfg["servo"]["period_s"])
         stage = ServoStage(spec.cfg, table, peer.sink)
         stage.defer_flush = True  # batches built after each tick's output is out
         built.append(stage)
@@ -61,8 +62,8 @@ def main(spec: RunSpec) -> None:
 def _stop_under_abort(peer: Peer, stage: ServoStage, t_ns: int) -> None:
     t_ns = max(0, t_ns)  # the wall clock before its start instant: the stop is at t = 0
     # the zero torque first: logging it may wait for the recorder
-    peer.boards["motor"].torque.write(stage.zero_torque(t_ns))
-    by = int(peer.clock.faulted.read()[0])
+    peer.writer("motor.torque").write(stage.zero_torque(t_ns))
+    by = int(peer.reader("clock.faulted").read()[0])
     why = f"the rig stopped ({PROCESSORS[by - 1]} faulted)" if by else "the rig stopped"
     stage.safe_stop(t_ns, why)
 
@@ -79,7 +80,7 @@ def _stop_orphaned(peer: Peer, built: list, t_ns: int, seen_ns: int) -> None:
     t_ns = max(0, int(t_ns))  # the wall clock's time before its start instant is t = 0
     zero_ns = None
     if built:  # before the stage exists the servo has commanded no torque
-        peer.boards["motor"].torque.write(built[0].zero_torque(t_ns))
+        peer.writer("motor.torque").write(built[0].zero_torque(t_ns))
         zero_ns = time.monotonic_ns()
     if peer.spec.out_dir:
         record = {"reason": f"the launcher (pid {peer.spec.launcher_pid}) died",
@@ -104,25 +105,24 @@ def _inject(actions: tuple[str, ...], stage: ServoStage) -> None:
 
 def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector,
                  now: list, start: int) -> None:
-    motor, servo = peer.boards["motor"], peer.boards["servo"]
-    resolver = RingReader(motor.resolver)
+    torque_ring = peer.writer("motor.torque")
+    resolver = RingReader(peer.reader("motor.resolver"))
     # the force field is a register to the servo: it uses the newest write landed by t_k
     # (one record copied, however many the host wrote that tick)
-    field = RingReader(servo.field, latest_only=True)
-    estop = servo.estop
+    field = RingReader(peer.reader("servo.field"), latest_only=True)
+    estop = peer.reader("servo.estop")
     T = stage.period_ns
     now[0] = lambda: stage.core.period_ns * peer.watermark("servo_dsp")  # lock-step time
-    row = np.zeros(1, motor.resolver.dtype)  # each tick's reading, copied in
+    row = np.zeros(1, resolver.ring.dtype)  # each tick's reading, copied in
     row_bytes, row_k = memoryview(row).cast("B"), memoryview(row["k"])
     # two buffers for the field register: the stage keeps the last write it was given
     # (the register's value until a newer one lands), the next write goes into the other
-    fields = [np.zeros(1, servo.field.dtype) for _ in range(2)]
+    fields = [np.zeros(1, field.ring.dtype) for _ in range(2)]
     field_bytes = [memoryview(f).cast("B") for f in fields]
     spare = 0
     for k in range(spec.n_ticks):
-        peer.wait("plant", k)  # the resolver reading of tick k (published before the host's)
-        # the field writes landed by t_k; the host is computing once the DSP is at t_k
-        peer.wait("host", k - 1, lambda k=k: peer.watermark("force_dsp") >= k)
+        # the resolver reading of tick k, the field writes landed by t_k
+        peer.await_tick(k)
         whole = resolver.read_one(row_bytes)  # into row: one reading, no array made
         # the newest field write, if any, into the buffer the stage does not hold
         new_field = field.read_one(field_bytes[spare])
@@ -137,12 +137,12 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injecto
                             estop=bool(estop.get()))
         if new_field:
             spare ^= 1  # the stage holds that one now
-        motor.torque.write(torque)
+        torque_ring.write(torque)
         if "flood" in actions:
-            flood(motor.torque, torque)
+            flood(torque_ring, torque)
         if stage.core.stopped(k):
             return
-        peer.publish(k + 1, "plant", "force_dsp")
+        peer.hand_off(k)
         stage.flush_if_due(k)
         peer.sink.emit_due()  # tick k's telemetry reaches the recorder by the end of tick k
         peer.beat()
@@ -150,10 +150,10 @@ def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injecto
 
 def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, now: list,
               start: int) -> dict:
-    motor, servo = peer.boards["motor"], peer.boards["servo"]
-    resolver = RingReader(motor.resolver, latest_only=True)
-    field = RingReader(servo.field, latest_only=True)
-    estop = servo.estop
+    torque_ring = peer.writer("motor.torque")
+    resolver = RingReader(peer.reader("motor.resolver"), latest_only=True)
+    field = RingReader(peer.reader("servo.field"), latest_only=True)
+    estop = peer.reader("servo.estop")
     pacer = peer.pacer(start)
     now[0] = pacer.now
     T = to_ns(spec.cfg["servo"]["period_s"])
@@ -175,11 +175,11 @@ def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, 
         torque = stage.step(k, row, writes[-1:] if writes.size else None,
                             clock=lambda k=k: pacer.due(k * T + dt),
                             estop=bool(estop.get()))
-        motor.torque.write(torque)  # sync: the ring's head moves after the slot is whole
+        torque_ring.write(torque)  # sync: the ring's head moves after the slot is whole
         stage.flush_if_due(k)
         peer.sink.emit_due()
         if "flood" in actions:
-            flood(motor.torque, torque)
+            flood(torque_ring, torque)
         if stage.core.tripped_at == k and stale:  # say what the real cause may be
             stage.core.fault_detail += (f" ({stale} resolver readings were over a period old "
                                         f"by then: {OVERLOADED})")

@@ -55,6 +55,24 @@ class ServoStage:
         # a batch's rows takes a few hundred microseconds the next processor should not wait
         self.defer_flush = False
 
+    def start(self, bus: dict) -> None:
+        """Before tick 0: nothing is out yet (the lock-step lifecycle, shared/ports.py)."""
+
+    def update(self, k: int, bus: dict) -> None:
+        """Lock-step tick k on the ports' values: the resolver reading of tick k and the
+        field writes landed by t_k (their newest counts; none: the register is as it
+        was) in, the torque out."""
+        writes = bus.get("servo.field")
+        bus["motor.torque"] = self.step(k, bus["motor.resolver"],
+                                        writes[-1:] if writes is not None and writes.size
+                                        else None, estop=bus.get("servo.estop", False))
+
+    can_stop = True  # its safe stop ends the run
+
+    def stopped(self, k: int) -> bool:
+        """Whether tick k ends the run (a safe stop has held zero torque long enough)."""
+        return self.core.stopped(k)
+
     def step(self, k: int, resolver: np.ndarray, field: np.ndarray | None,
              clock: Callable[[], int] | None = None, estop: bool = False) -> np.ndarray:
         """Tick k with the resolver reading of k (a RESOLVER row, shape (1,)) and the newest

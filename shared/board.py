@@ -62,6 +62,15 @@ class Board:
     def size(parts: tuple[Part, ...]) -> int:
         return sum(_size(p) for p in parts)
 
+    @staticmethod
+    def offsets(parts: tuple[Part, ...]) -> dict[str, int]:
+        """Each part's offset in the segment (where the constructor puts it)."""
+        out, offset = {}, 0
+        for p in parts:
+            out[p.name] = offset
+            offset += _size(p)
+        return out
+
     @classmethod
     def create(cls, name: str, parts: tuple[Part, ...]) -> Board:
         seg = Segment.create(name, cls.size(parts))

@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared.board import Board
-from shared.boards import layouts
 from shared.dpram import Doorbell, fence, remove
 from shared.pacing import Aborted, Pacer, tighten_timer_slack
+from shared.ports import PROCESSORS, Handles, PortError, after, consumers, port, waits, wakes
 from shared.telemetry import Batcher
 
 WAIT_S = 60.0  # longest any process waits for a peer before it gives up
@@ -219,7 +218,9 @@ def watch_launcher(launcher_pid: int, gone: Callable[[], None]) -> None:
 
 
 class Peer:
-    """One process's view of the boards."""
+    """One process's view of the boards: the handles the ports' table gives it
+    (shared/ports.py; `writer`, `reader`), its telemetry sink, and its part of the
+    lock-step hand-offs as the table derives them (`await_tick`, `hand_off`)."""
 
     def __init__(self, spec: RunSpec, me: str) -> None:
         self.spec = spec
@@ -229,11 +230,9 @@ class Peer:
         # Ctrl-C and the like reach the launcher alone, which stops the processors through
         # the abort flag, so the log is finished in order; its death stops them here
         watch_launcher(spec.launcher_pid, self._launcher_gone)
-        lay = layouts(spec.table_rows)
-        self.boards = {b: Board.attach(spec.names[b], lay[b]) for b in lay}
-        self.clock = self.boards["clock"]
+        self.ports = Handles(me, spec.names, spec.table_rows)
         self.bell = spec.bells[me]
-        box = getattr(self.boards["telemetry"], me)
+        box = self.writer(f"telemetry.{me}")
 
         def emit(topic: str, t_ns: int, msg: dict) -> None:
             item = [topic, int(t_ns), msg]
@@ -254,15 +253,34 @@ class Peer:
         # called while this process waits for a peer (the host's executive watches the
         # DSPs' heartbeats from there)
         self.on_wait: Callable[[], None] | None = None
-        self._hb = getattr(self.clock, f"hb_{me}")
-        getattr(self.clock, f"pid_{me}").put(os.getpid())  # for the watchdogs' judge
-        self._asleep = {p: getattr(self.clock, f"asleep_{p}") for p in spec.bells
-                        if p != "recorder"}
-        self._wm = {p: getattr(self.clock, f"wm_{p}") for p in self._asleep}
+        self._hb = self.writer(f"clock.hb_{me}")
+        self.writer(f"clock.pid_{me}").put(os.getpid())  # for the watchdogs' judge
+        self._abort = self.reader("clock.abort")
+        self._start = self.reader("clock.start_ns")
+        self._release = self.reader("clock.release")
+        # every watermark the table lets me read, and mine; the doorbells I ring
+        self._wm = {p: self.reader(f"clock.wm_{p}") for p in PROCESSORS
+                    if p != me and me in port(f"clock.wm_{p}").readers}
+        self._wm[me] = self.writer(f"clock.wm_{me}")
+        self._mine_asleep = self.writer(f"clock.asleep_{me}")
+        self._waits = [(w.producer, w.need, None if w.busy is None else
+                        tuple((self._wm[v], o) for v, o in w.busy)) for w in waits(me)]
+        self._wake_names = wakes(me)
+        self._asleep = {r: self.reader(f"clock.asleep_{r}") for r in self._wake_names}
         self.beats = 0
         self._alive_at = 0
         self.wall = spec.cfg["run"]["clock"] == "wall"
         self._trace = HandOffTrace.from_env(me, spec.n_ticks)
+
+    def writer(self, name: str):  # noqa: ANN201 - a shared.dpram Register, Ring or Mailbox
+        """My write handle of board part `name` ("board.part"); PortError (at start-up,
+        where every processor asks for its handles) if the table does not make me its
+        writer."""
+        return self.ports.writer(name)
+
+    def reader(self, name: str):  # noqa: ANN201
+        """My read handle of board part `name`; PortError if I am not among its readers."""
+        return self.ports.reader(name)
 
     def ready(self) -> int:
         """The start-up handshake: say I am attached and built (my first heartbeat), then
@@ -279,8 +297,8 @@ class Peer:
         gc.freeze()
         self.beat()
         self.spec.bells["recorder"].ring()
-        start = self.clock.start_ns
-        abort = self.clock.abort
+        start = self._start
+        abort = self._abort
         deadline = time.monotonic() + WAIT_S
         while start.get() == 0:  # sync: the launcher writes it once, last
             if abort.get() != 0:
@@ -306,12 +324,40 @@ class Peer:
 
     def pacer(self, start_ns: int) -> Pacer:
         """My deadlines under the wall clock, from the handshake's start instant."""
-        abort = self.clock.abort
+        abort = self._abort
         return Pacer(start_ns, int(round(self.spec.cfg["wall"]["spin_s"] * 1e9)),
                      aborted=lambda: abort.get() != 0)
 
     def watermark(self, who: str) -> int:
-        return self._wm[who].get()
+        """who's watermark (one the table lets me read, or mine)."""
+        try:
+            return self._wm[who].get()
+        except KeyError:
+            raise PortError(f"{self.me} may not read clock.wm_{who} "
+                            "(shared/ports.py)") from None
+
+    def hand_off(self, k: int) -> None:
+        """Lock-step: my output of tick k is out (k = -1: the initial state of a
+        processor whose FIRST_TICK is -1): publish my watermark and ring whom the table's
+        wiring says (shared.ports.wakes); that initial hand-off rings every consumer."""
+        self.publish(after(self.me, k), *self._wake_names)
+        if k < 0:
+            for r in consumers(self.me):
+                if r not in self._wake_names:
+                    self.spec.bells[r].ring()
+
+    def await_tick(self, k: int) -> None:
+        """Lock-step: until every input of my tick k is out (the table's waits, in order;
+        polling while the processor that hands over to me computes)."""
+        for who, need, busy in self._waits:
+            if busy is None:
+                self.wait(who, k + need - 1)
+            elif len(busy) == 1:
+                (wm, o), = busy
+                self.wait(who, k + need - 1, lambda wm=wm, t=k + o: wm.get() >= t)
+            else:
+                self.wait(who, k + need - 1,
+                          lambda b=busy: all(wm.get() >= k + o for wm, o in b))
 
     def publish(self, value: int, *wake: str) -> None:
         """Advance my watermark, then ring those of the processes that may now run (my
@@ -347,8 +393,8 @@ class Peer:
             return
         if self._trace is not None:
             self._trace.waiting()
-        abort = self.clock.abort
-        mine = self._asleep[self.me]
+        abort = self._abort
+        mine = self._mine_asleep
         now = time.monotonic()
         deadline = now + WAIT_S
         stop_polling = now + _POLL_S
@@ -390,7 +436,7 @@ class Peer:
             self._trace.waited(polls)
 
     def aborted(self) -> bool:
-        return self.clock.abort.get() != 0
+        return self._abort.get() != 0
 
     def _launcher_gone(self) -> None:
         """The launcher died (killed, or its group was): nobody records, supervises or
@@ -457,12 +503,11 @@ class Peer:
         self.spec.bells["recorder"].ring()
         # the launcher reads every process's memory at the one instant they all still
         # live with all they have built, the end of the run, and then releases us
-        release, abort = self.clock.release, self.clock.abort
+        release, abort = self._release, self._abort
         deadline = time.monotonic() + RELEASE_S
         while release.get() == 0 and abort.get() == 0 and time.monotonic() < deadline:
             self.bell.wait(0.01)  # sync: the launcher rings every bell as it releases
-        for b in self.boards.values():
-            b.close()
+        self.ports.close()
 
 
 class HandOffTrace:
