@@ -102,13 +102,12 @@ def test_a_processor_asking_for_a_part_it_does_not_own_stops_the_run_at_start_up
 
     monkeypatch.setattr(rig.launcher, "plant_main", greedy_plant)
     cfg = load_config((), ["run.duration_s=0.2"])
-    before = set(glob.glob("/dev/shm/rig*"))
     with pytest.raises(RigFaultError) as e:
         rig.launcher.run_processes(cfg, tmp_path)
     assert e.value.process == "plant"
     assert "PortError: plant may not write servo.estop: its one writer is host" in str(e.value)
     assert "\n" not in str(e.value)
-    assert set(glob.glob("/dev/shm/rig*")) <= before
+    assert not glob.glob(f"/dev/shm/rig{os.getpid()}_*")  # this launcher's boards are gone
 
 
 def test_every_part_has_one_writer_that_is_not_its_reader_and_every_actor_is_known():
