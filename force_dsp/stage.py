@@ -12,7 +12,8 @@ import numpy as np
 from force_dsp.adc import Adc
 from force_dsp.core import ForceDspCore, published, sample_times_ns
 from shared.analog import AnalogLines, BoardLines
-from shared.records import FORCE_RECORD, join, to_ns
+from shared.held import Held
+from shared.records import FORCE_RECORD, to_ns
 from shared.telemetry import FORCE_SAMPLES
 
 Sink = Callable[[str, int, dict], None]
@@ -31,7 +32,7 @@ class ForceDspStage:
         self.schedule = sample_times_ns(cfg, 0, n_ticks * self.T)
         # where each tick's sampling instants start in the schedule (tick k: [b_k, b_k+1))
         self._bounds = np.searchsorted(self.schedule, np.arange(n_ticks + 1) * self.T).tolist()
-        self.held = np.zeros(0, FORCE_RECORD)
+        self.held = Held(FORCE_RECORD, published)  # records published after t_k+1
         self.sink = sink
 
     def prime(self) -> None:
@@ -73,14 +74,8 @@ class ForceDspStage:
         b = self._bounds
         i0, i1 = (b[k], b[k + 1]) if k + 1 < len(b) else (self.schedule.size,) * 2
         if i1 > i0:
-            recs = self.sample(self.schedule[i0:i1])
-            if recs.size:
-                self.held = recs if self.held.size == 0 else join([self.held, recs])
-        if self.held.size == 0:
-            return self.held
-        n = published(self.held, t1)
-        out, self.held = self.held[:n], self.held[n:]
-        return out
+            self.held.add(self.sample(self.schedule[i0:i1]))
+        return self.held.release(t1)
 
     def sample(self, times: np.ndarray, clock: Callable[[], int] | None = None) -> np.ndarray:
         """Sample the lines at times (ns, in order) and process them: the records they

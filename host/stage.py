@@ -10,7 +10,8 @@ from collections.abc import Callable
 import numpy as np
 
 from host.forwarding import ForwarderCore, landed
-from shared.records import FORCE_FIELD, join, to_ns
+from shared.held import Held
+from shared.records import FORCE_FIELD, to_ns
 from shared.telemetry import FORCE_FIELD as FIELD_CH
 
 Sink = Callable[[str, int, dict], None]
@@ -20,7 +21,7 @@ class HostStage:
     def __init__(self, cfg: dict, sink: Sink) -> None:
         self.core = ForwarderCore(cfg)
         self.T = to_ns(cfg["servo"]["period_s"])
-        self.held = np.zeros(0, FORCE_FIELD)
+        self.held = Held(FORCE_FIELD, landed)  # field writes landing after t_k+1
         self.sink = sink
 
     def prime(self) -> None:
@@ -44,14 +45,8 @@ class HostStage:
     def step(self, k: int, records: np.ndarray) -> np.ndarray:
         """Forward records; the field writes landed by t_k+1 (in order)."""
         if records.size:
-            writes = self.forward(records)
-            if writes.size:
-                self.held = writes if self.held.size == 0 else join([self.held, writes])
-        if self.held.size == 0:
-            return self.held
-        n = landed(self.held, (k + 1) * self.T)
-        out, self.held = self.held[:n], self.held[n:]
-        return out
+            self.held.add(self.forward(records))
+        return self.held.release((k + 1) * self.T)
 
     def forward(self, records: np.ndarray, clock: Callable[[], int] | None = None
                 ) -> np.ndarray:
