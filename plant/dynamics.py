@@ -54,16 +54,17 @@ def _point(q1: float, q2: float, qd1: float, qd2: float, s: float, sd: float, ta
     x, y = arm.l1 * c1 + arm.l2 * c12, arm.l1 * s1 + arm.l2 * s12
     vx, vy = j11 * qd1 + j12 * qd2, j21 * qd1 + j22 * qd2
     nx = ny = fm = v1 = v2 = ncc = 0.0
+    cx, cy, cvx, cvy = x, y, vx, vy  # where the contact is: the tip, or the tool on its mount
     if mt.mass > 0.0:
         # The tool (plant.mount) sits s deeper along -n than the arm's tip; the contact
         # acts on it, the arm feels the mount's force and the tangential contact force.
         _, nx, ny, _, _, _ = surface_frame(x, y, surf)
-        fx, fy, fn, ft, pen = contact_force(x - s * nx, y - s * ny, vx - sd * nx,
-                                            vy - sd * ny, t, surf, cp, bpos, bh, bw, reach)
+        cx, cy, cvx, cvy = x - s * nx, y - s * ny, vx - sd * nx, vy - sd * ny
+    # one call site: the contact's code is inlined once per _point, not once per branch
+    fx, fy, fn, ft, pen = contact_force(cx, cy, cvx, cvy, t, surf, cp, bpos, bh, bw, reach)
+    if mt.mass > 0.0:
         fm = mt.stiffness * s + mt.damping * sd
         fx, fy = fx - (fn + fm) * nx, fy - (fn + fm) * ny
-    else:
-        fx, fy, fn, ft, pen = contact_force(x, y, vx, vy, t, surf, cp, bpos, bh, bw, reach)
     f1, f2 = friction_terms(qd1, qd2, arm)
     # M qdd = tau + friction + J^T F - C qd, with C = [[-qd2 h, -(qd1+qd2) h], [qd1 h, 0]]
     r1 = tau1 + f1 + j11 * fx + j21 * fy + hs * (qd2 * qd1 + (qd1 + qd2) * qd2)
