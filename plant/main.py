@@ -1,7 +1,8 @@
-"""The plant process: binds PlantStage to the motor and analog boards.
+"""The plant process: binds PlantStage to the motor and analog boards (the lifecycle and
+its drivers: shared/lifecycle.py).
 
-Virtual clock, per tick k: wait for the servo's torque of tick k, integrate to t_k+1,
-publish the resolver reading and the analog lines, advance the watermark.
+Virtual clock, per tick k: the servo's torque of tick k in, integrate to t_k+1 (the
+analog lines straight into the board's slots), the resolver reading and the lines out.
 Wall clock, per chunk j (wall.plant_chunk_s): at t_j publish the resolver reading of
 now, take the newest torque command, integrate to t_j+1 and publish the analog lines up
 to there, so the force DSP can sample any instant up to the next wake-up.
@@ -12,35 +13,88 @@ ring."""
 
 from __future__ import annotations
 
-import struct
-
 import numpy as np
 
 from plant.stage import PlantStage
-from shared.dpram import Reservation, Ring, RingReader
+from shared.dpram import Reservation, RingReader
 from shared.inject import Injector, flood
+from shared.lifecycle import Processor, run
 from shared.process import Peer, RunSpec
 from shared.records import TORQUE, to_ns
 
-# A torque command's fields (shared.records.TORQUE), unpacked straight from its bytes: the
-# one-record hand-off makes no array (numpy's machinery, run cold each tick, cost more
-# than the copy)
-_TORQUE = struct.Struct("<qq2d")
-assert _TORQUE.size == TORQUE.itemsize and TORQUE.names == ("k", "out_ns", "tau") \
-    and [TORQUE.fields[f][1] for f in TORQUE.names] == [0, 8, 16]  # the same layout
-
 
 def main(spec: RunSpec) -> None:
-    peer = Peer(spec, "plant")
-    stage = PlantStage(spec.cfg, spec.q0, spec.qd0, peer.sink)
-    overrange_v = 2.0 * spec.cfg["plant"]["sensor"]["adc_range_v"]
-    with peer.supervised():
-        lines = _Lines(peer, Injector(spec.cfg, "plant", peer.sink), overrange_v)
-        torque = peer.reader("motor.torque")
-        start = peer.ready()
-        timing = _run_wall(spec, peer, stage, lines, torque, start) if peer.wall else \
-            _run_virtual(spec, peer, stage, lines, torque)
-        peer.finish(timing)
+    run(spec, Plant(spec))
+
+
+class Plant(Processor):
+    name = "plant"
+
+    def configure(self, peer: Peer) -> None:
+        cfg = self.spec.cfg
+        self.stage = PlantStage(cfg, self.spec.q0, self.spec.qd0, peer.sink)
+        self.out = _Lines(peer, Injector(cfg, "plant", peer.sink),
+                          2.0 * cfg["plant"]["sensor"]["adc_range_v"])
+        self.torque_ring = peer.reader("motor.torque")
+        self.T = to_ns(cfg["servo"]["period_s"])
+        # two buffers for the torque command: the stage keeps the previous tick's (it
+        # acts until dt after t_k), the next command is copied into the other
+        self._cmds = [np.zeros(1, TORQUE) for _ in range(2)]
+        self._bytes = [memoryview(c).cast("B") for c in self._cmds]
+        self._ks = [memoryview(c["k"]) for c in self._cmds]
+        self._slots: Reservation | None = None
+        self.torque = RingReader(self.torque_ring, latest_only=peer.wall)
+
+    def read(self, k: int, bus: dict) -> None:
+        """The torque of tick k (exactly that one), and the board's slots for the lines."""
+        i = k & 1
+        torque = self.torque
+        whole = torque.read_one(self._bytes[i])
+        if torque.lost:
+            raise RuntimeError(f"plant: lost {torque.lost} torque commands by tick {k} "
+                               "(ring overrun)")
+        if not whole:
+            raise RuntimeError(f"plant: expected the torque of tick {k} alone, found "
+                               f"{torque.new()} new commands")
+        if self._ks[i][0] != k:
+            raise RuntimeError(f"plant: expected the torque of tick {k}, got tick "
+                               f"{self._ks[i][0]}")
+        bus["motor.torque"] = self._cmds[i]
+        self.out.fire((k + 1) * self.T)
+        self._slots = self.out.reserve(self.stage.steps)  # the lines go straight there
+        bus["analog.slots"] = None if self._slots is None else self._slots.rows
+
+    def write(self, k: int, bus: dict) -> None:
+        self.out.analog_rows(bus["analog.lines"], self._slots)
+        self.out.resolver(bus["motor.resolver"])
+        self._slots = None
+
+    def wall_start(self, peer: Peer, start_ns: int) -> None:
+        cfg = self.spec.cfg
+        self.h = to_ns(cfg["plant"]["integration"]["step_s"])
+        self.chunk_steps = max(1, to_ns(cfg["wall"]["plant_chunk_s"]) // self.h)
+        self.end = self.spec.n_ticks * self.T
+        self.tau = np.zeros(2)
+        self.t = 0
+        resolver, rows = self.stage.initial()  # out before t = 0: the servo's first tick
+        self.out.analog_rows(rows)
+        self.out.resolver(resolver)
+
+    def due(self) -> int | None:
+        return self.t if self.t < self.end else None
+
+    def work(self, t: int) -> int:
+        """At t: the joints now, the newest torque, the lines to the chunk's end."""
+        out, stage = self.out, self.stage
+        out.fire(t)
+        out.resolver(stage.resolver(t // self.T))
+        cmd = self.torque.read()
+        if cmd.size:
+            self.tau = cmd["tau"][-1].copy()
+        n = min(self.chunk_steps, (self.end - t) // self.h)
+        out.analog_rows(stage.run_ahead(n, self.tau))
+        self.t = t + n * self.h
+        return self.t  # a miss: the world fell behind real time
 
 
 class _Lines:
@@ -82,64 +136,3 @@ class _Lines:
         if "flood" in self.pending and rows.size:
             flood(self.lines, rows)
             self.pending = tuple(a for a in self.pending if a != "flood")
-
-
-def _run_virtual(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines, ring: Ring
-                 ) -> None:
-    torque = RingReader(ring)
-    resolver, rows = stage.initial()
-    out.analog_rows(rows)
-    out.resolver(resolver)
-    peer.hand_off(-1)  # resolver row 0 and the lines at t = 0
-    T = to_ns(spec.cfg["servo"]["period_s"])
-    cmd = memoryview(bytearray(_TORQUE.size))  # each tick's command, copied in
-    for k in range(spec.n_ticks):
-        peer.await_tick(k)  # the torque of tick k
-        whole = torque.read_one(cmd)
-        if torque.lost:
-            raise RuntimeError(f"plant: lost {torque.lost} torque commands by tick {k} "
-                               "(ring overrun)")
-        if not whole:
-            raise RuntimeError(f"plant: expected the torque of tick {k} alone, found "
-                               f"{torque.new()} new commands")
-        k_cmd, _, tau1, tau2 = _TORQUE.unpack_from(cmd)
-        if k_cmd != k:
-            raise RuntimeError(f"plant: expected the torque of tick {k}, got tick {k_cmd}")
-        out.fire((k + 1) * T)
-        slots = out.reserve(stage.steps)  # the lines go straight into the board's slots
-        resolver, rows = stage.step(k, np.array((tau1, tau2)),
-                                    None if slots is None else slots.rows)
-        out.analog_rows(rows, slots)
-        out.resolver(resolver)
-        peer.hand_off(k)
-        peer.beat()
-
-
-def _run_wall(spec: RunSpec, peer: Peer, stage: PlantStage, out: _Lines, ring: Ring,
-              start: int) -> dict:
-    cfg = spec.cfg
-    h = to_ns(cfg["plant"]["integration"]["step_s"])
-    T = to_ns(cfg["servo"]["period_s"])
-    chunk_steps = max(1, to_ns(cfg["wall"]["plant_chunk_s"]) // h)
-    end = spec.n_ticks * T
-    torque = RingReader(ring, latest_only=True)
-    tau = np.zeros(2)
-    resolver, rows = stage.initial()  # out before t = 0: the servo's first tick reads it
-    out.analog_rows(rows)
-    out.resolver(resolver)
-    pacer = peer.pacer(start)
-    t = 0
-    while t < end:
-        pacer.sleep_until(t)
-        out.fire(t)
-        out.resolver(stage.resolver(t // T))  # the joints now
-        cmd = torque.read()
-        if cmd.size:
-            tau = cmd["tau"][-1].copy()
-        n = min(chunk_steps, (end - t) // h)
-        out.analog_rows(stage.run_ahead(n, tau))
-        t += n * h
-        peer.publish(t // T)
-        pacer.finished(t)  # a miss: the world fell behind real time
-        peer.beat()
-    return pacer.report()

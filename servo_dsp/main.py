@@ -1,8 +1,8 @@
 """The servo DSP process: reads the downloaded table, then binds ServoStage to the motor
-and servo boards.
+and servo boards (the lifecycle and its drivers: shared/lifecycle.py).
 
-Virtual clock, per tick k: wait for the resolver reading of k and for the servo board to
-be final up to t_k, run the tick, publish the torque.
+Virtual clock, per tick k: the resolver reading of k and the field writes landed by t_k
+in (the servo board final up to t_k), run the tick, the torque out.
 Wall clock, per tick k at t_k = k T_s: read the newest resolver reading and force-field
 write, run the tick, and let the torque leave at t_k + dt (the DSP's modelled compute
 time) or as soon after as this machine manages; a torque out after t_k+1 is a missed
@@ -21,6 +21,7 @@ from servo_dsp.stage import ServoStage
 from shared.boards import PROCESSORS, rows_to_table
 from shared.dpram import RingReader, wait_until
 from shared.inject import Injector, flood
+from shared.lifecycle import Processor, run
 from shared.pacing import Aborted
 from shared.process import WAIT_S, Peer, RunSpec
 from shared.records import to_ns
@@ -34,12 +35,16 @@ OVERLOADED = "the plant fell behind real time: it stopped, or this machine is ov
 
 
 def main(spec: RunSpec) -> None:
-    peer = Peer(spec, "servo_dsp")
-    built: list[ServoStage] = []  # the stage, once there is one to stop
-    now = [lambda: 0]  # rig time now, for a safe stop under an abort
-    peer.on_orphan.append(lambda seen_ns: _stop_orphaned(peer, built, now[0](), seen_ns))
-    with peer.supervised(on_abort=lambda: built and _stop_under_abort(peer, built[0],
-                                                                      now[0]())):
+    run(spec, Servo(spec))
+
+
+class Servo(Processor):
+    name = "servo_dsp"
+    wall_wake_counts = False  # its torque's output time counts, not its wake-up
+
+    def configure(self, peer: Peer) -> None:
+        spec = self.spec
+        self.torque_ring = peer.writer("motor.torque")
         table_rows = peer.reader("clock.table_rows")
         if not wait_until(lambda: peer.aborted() or int(table_rows.read()[0]) > 0,
                           WAIT_S, bell=peer.bell):
@@ -48,15 +53,120 @@ def main(spec: RunSpec) -> None:
             raise Aborted
         table = rows_to_table(RingReader(peer.reader("servo.table")).read(),
                               spec.cfg["servo"]["period_s"])
+        self.resolver_ring = peer.reader("motor.resolver")
+        self.field_ring = peer.reader("servo.field")
+        self.estop = peer.reader("servo.estop")
+        self.faulted = peer.reader("clock.faulted")
+        self.injector = Injector(spec.cfg, "servo_dsp", peer.sink)
         stage = ServoStage(spec.cfg, table, peer.sink)
         stage.defer_flush = True  # batches built after each tick's output is out
-        built.append(stage)
-        injector = Injector(spec.cfg, "servo_dsp", peer.sink)
-        start = peer.ready()
-        run = _run_wall if peer.wall else _run_virtual
-        timing = run(spec, peer, stage, injector, now, start)
+        self.T = stage.period_ns
+        if not peer.wall:
+            self._lockstep_buffers(stage)
+        self.stage = stage  # from now on there is a stage to stop
+
+    def _lockstep_buffers(self, stage: ServoStage) -> None:
+        self.resolver = RingReader(self.resolver_ring)
+        # the force field is a register to the servo: it uses the newest write landed by
+        # t_k (one record copied, however many the host wrote that tick)
+        self.field = RingReader(self.field_ring, latest_only=True)
+        self.row = np.zeros(1, self.resolver_ring.dtype)  # each tick's reading, copied in
+        self.row_bytes, self.row_k = memoryview(self.row).cast("B"), memoryview(self.row["k"])
+        # two buffers for the field register: the stage keeps the last write it was given
+        # (the register's value until a newer one lands), the next write goes into the
+        # other
+        self.fields = [np.zeros(1, self.field_ring.dtype) for _ in range(2)]
+        self.field_bytes = [memoryview(f).cast("B") for f in self.fields]
+        self.spare = 0
+        self.new_field = False
+        self.now = lambda: stage.core.period_ns * self.peer.watermark("servo_dsp")
+
+    def read(self, k: int, bus: dict) -> None:
+        """The resolver reading of tick k, the newest field write landed by t_k, the
+        e-stop line; injected faults due at t_k."""
+        resolver, field = self.resolver, self.field
+        whole = resolver.read_one(self.row_bytes)  # into row: one reading, no array made
+        # the newest field write, if any, into the buffer the stage does not hold
+        self.new_field = field.read_one(self.field_bytes[self.spare])
+        if resolver.lost or field.lost:
+            raise RuntimeError(f"servo_dsp: lost {resolver.lost} resolver readings and "
+                               f"{field.lost} force-field writes by tick {k} (ring overrun)")
+        if not whole or self.row_k[0] != k:
+            raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
+        self.actions = self.injector.fire(k * self.T)
+        _inject(self.actions, self.stage)
+        bus["motor.resolver"] = self.row
+        bus["servo.field"] = self.fields[self.spare] if self.new_field else None
+        bus["servo.estop"] = bool(self.estop.get())
+
+    def write(self, k: int, bus: dict) -> None:
+        if k < 0:
+            return
+        if self.new_field:
+            self.spare ^= 1  # the stage holds that one now
+        torque = bus["motor.torque"]
+        self.torque_ring.write(torque)
+        if "flood" in self.actions:
+            flood(self.torque_ring, torque)
+
+    def after(self, k: int) -> None:
+        self.stage.flush_if_due(k)
+        self.peer.sink.emit_due()  # tick k's telemetry reaches the recorder by its end
+
+    def wall_start(self, peer: Peer, start_ns: int) -> None:
+        self.resolver = RingReader(self.resolver_ring, latest_only=True)
+        self.field = RingReader(self.field_ring, latest_only=True)
+        self.now = self.pacer.now
+        self.dt = to_ns(self.spec.cfg["servo"]["compute_time_s"])
+        self.reading = None
+        self.stale = 0
+        self.k = 0
+
+    def due(self) -> int | None:
+        return self.k * self.T if self.k < self.spec.n_ticks else None
+
+    def work(self, t: int) -> int:
+        """Tick k at t_k = k T_s on the registers as they are now; its torque leaves at
+        t_k + dt or as soon after as this machine manages, before t_k+1 or it is late."""
+        k, stage, pacer, T = self.k, self.stage, self.pacer, self.T
+        rows = self.resolver.read()  # the registers as they are now
+        if rows.size:
+            self.reading = rows[-1:]
+        if self.reading is None:
+            raise RuntimeError("servo_dsp: no resolver reading at the first tick")
+        if int(self.reading["k"][0]) < k - 1:  # older than a period: the plant fell behind
+            self.stale += 1  # (counted here, not in the core: the lock-step clocks cannot lag)
+        writes = self.field.read()
+        actions = self.injector.fire(k * T)
+        _inject(actions, stage)
+        torque = stage.step(k, self.reading, writes[-1:] if writes.size else None,
+                            clock=lambda: pacer.due(k * T + self.dt),
+                            estop=bool(self.estop.get()))
+        self.torque_ring.write(torque)  # sync: the ring's head moves after the slot is whole
+        stage.flush_if_due(k)
+        self.peer.sink.emit_due()
+        if "flood" in actions:
+            flood(self.torque_ring, torque)
+        if stage.core.tripped_at == k and self.stale:  # say what the real cause may be
+            stage.core.fault_detail += (f" ({self.stale} resolver readings were over a period "
+                                        f"old by then: {OVERLOADED})")
+        self.done = stage.core.stopped(k)
+        self.k = k + 1
+        return (k + 1) * T
+
+    def on_abort(self) -> None:
+        if self.stage is not None:
+            _stop_under_abort(self.peer, self.stage, self.now())
+
+    def on_orphan(self, seen_ns: int) -> None:
+        _stop_orphaned(self.peer, [self.stage] if self.stage is not None else [],
+                       self.now(), seen_ns)
+
+    def report(self) -> tuple[dict, dict | None, str | None]:
+        stage = self.stage
         stage.flush()
-        peer.finish(timing, stage.counters(), stage.core.fault_detail or None)
+        extra = {"stale_resolver_reads": self.stale} if self.peer.wall else {}
+        return extra, stage.counters(), stage.core.fault_detail or None
 
 
 def _stop_under_abort(peer: Peer, stage: ServoStage, t_ns: int) -> None:
@@ -103,89 +213,3 @@ def _inject(actions: tuple[str, ...], stage: ServoStage) -> None:
             _tamper(stage, a)
 
 
-def _run_virtual(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector,
-                 now: list, start: int) -> None:
-    torque_ring = peer.writer("motor.torque")
-    resolver = RingReader(peer.reader("motor.resolver"))
-    # the force field is a register to the servo: it uses the newest write landed by t_k
-    # (one record copied, however many the host wrote that tick)
-    field = RingReader(peer.reader("servo.field"), latest_only=True)
-    estop = peer.reader("servo.estop")
-    T = stage.period_ns
-    now[0] = lambda: stage.core.period_ns * peer.watermark("servo_dsp")  # lock-step time
-    row = np.zeros(1, resolver.ring.dtype)  # each tick's reading, copied in
-    row_bytes, row_k = memoryview(row).cast("B"), memoryview(row["k"])
-    # two buffers for the field register: the stage keeps the last write it was given
-    # (the register's value until a newer one lands), the next write goes into the other
-    fields = [np.zeros(1, field.ring.dtype) for _ in range(2)]
-    field_bytes = [memoryview(f).cast("B") for f in fields]
-    spare = 0
-    for k in range(spec.n_ticks):
-        # the resolver reading of tick k, the field writes landed by t_k
-        peer.await_tick(k)
-        whole = resolver.read_one(row_bytes)  # into row: one reading, no array made
-        # the newest field write, if any, into the buffer the stage does not hold
-        new_field = field.read_one(field_bytes[spare])
-        if resolver.lost or field.lost:
-            raise RuntimeError(f"servo_dsp: lost {resolver.lost} resolver readings and "
-                               f"{field.lost} force-field writes by tick {k} (ring overrun)")
-        if not whole or row_k[0] != k:
-            raise RuntimeError(f"servo_dsp: inputs of tick {k} out of step")
-        actions = injector.fire(k * T)
-        _inject(actions, stage)
-        torque = stage.step(k, row, fields[spare] if new_field else None,
-                            estop=bool(estop.get()))
-        if new_field:
-            spare ^= 1  # the stage holds that one now
-        torque_ring.write(torque)
-        if "flood" in actions:
-            flood(torque_ring, torque)
-        if stage.core.stopped(k):
-            return
-        peer.hand_off(k)
-        stage.flush_if_due(k)
-        peer.sink.emit_due()  # tick k's telemetry reaches the recorder by the end of tick k
-        peer.beat()
-
-
-def _run_wall(spec: RunSpec, peer: Peer, stage: ServoStage, injector: Injector, now: list,
-              start: int) -> dict:
-    torque_ring = peer.writer("motor.torque")
-    resolver = RingReader(peer.reader("motor.resolver"), latest_only=True)
-    field = RingReader(peer.reader("servo.field"), latest_only=True)
-    estop = peer.reader("servo.estop")
-    pacer = peer.pacer(start)
-    now[0] = pacer.now
-    T = to_ns(spec.cfg["servo"]["period_s"])
-    dt = to_ns(spec.cfg["servo"]["compute_time_s"])
-    row = None
-    stale = 0
-    for k in range(spec.n_ticks):
-        pacer.sleep_until(k * T, record=False)
-        rows = resolver.read()  # the registers as they are now
-        if rows.size:
-            row = rows[-1:]
-        if row is None:
-            raise RuntimeError("servo_dsp: no resolver reading at the first tick")
-        if int(row["k"][0]) < k - 1:  # older than a period: the plant fell behind
-            stale += 1  # (counted here, not in the core: the lock-step clocks cannot lag)
-        writes = field.read()
-        actions = injector.fire(k * T)
-        _inject(actions, stage)
-        torque = stage.step(k, row, writes[-1:] if writes.size else None,
-                            clock=lambda k=k: pacer.due(k * T + dt),
-                            estop=bool(estop.get()))
-        torque_ring.write(torque)  # sync: the ring's head moves after the slot is whole
-        stage.flush_if_due(k)
-        peer.sink.emit_due()
-        if "flood" in actions:
-            flood(torque_ring, torque)
-        if stage.core.tripped_at == k and stale:  # say what the real cause may be
-            stage.core.fault_detail += (f" ({stale} resolver readings were over a period old "
-                                        f"by then: {OVERLOADED})")
-        pacer.finished((k + 1) * T)
-        if stage.core.stopped(k):
-            break
-        peer.publish(k + 1)
-        peer.beat()
-    return {**pacer.report(), "stale_resolver_reads": stale}
