@@ -86,8 +86,10 @@ def save_mode_plots(results: Sequence[ModeResult], out: Path) -> list[Path]:
 
 def transition_figure(rows: Sequence[dict]) -> plt.Figure:
     """Peak force and rebounds against zeta, both controls and speeds, as the servo read
-    them (the thesis's records); the true peak in faint lines beside them."""
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.5), layout="constrained")
+    them (the thesis's records); the true peak in faint lines beside them, a cross where
+    the servo's interlock stopped the run. Rebounds: the first cycle's and the worst
+    cycle's, since a controller can land worse cycle by cycle."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 6), layout="constrained")
     for speed, ls in (("low", "-"), ("high", "--")):
         for control, marker in (("transition", "o"), ("direct", "s")):
             rs = [r for r in rows if r["speed"] == speed and r["control"] == control]
@@ -95,18 +97,30 @@ def transition_figure(rows: Sequence[dict]) -> plt.Figure:
             lab = f"{control}, {speed} speed"
             line, = a.plot(z, [r["observed_peak_normal_force_N"] for r in rs], ls=ls,
                            marker=marker, label=lab)
-            a.plot(z, [r["peak_normal_force_N"] for r in rs], ls=ls, color=line.get_color(),
+            color = line.get_color()
+            a.plot(z, [r["peak_normal_force_N"] for r in rs], ls=ls, color=color,
                    alpha=0.3, label=f"{lab} (true)")
-            b.plot(z, [r["observed_rebounds"] for r in rs], ls=ls, marker=marker, label=lab)
+            stopped = [r for r in rs if r["fault"]]
+            a.plot([r["zeta_m"] * 1e3 for r in stopped],
+                   [r["observed_peak_normal_force_N"] for r in stopped], "x", color="k",
+                   ms=10, label="_nolegend_")
+            per = [r["observed_rebounds_per_cycle"] or [0] for r in rs]
+            b.plot(z, [max(x) for x in per], ls=ls, marker=marker, color=color,
+                   label=f"{lab}: worst cycle")
+            b.plot(z, [x[0] for x in per], ls=":", marker=marker, mfc="none", color=color,
+                   alpha=0.6, label=f"{lab}: first cycle")
+    cycles = max((r.get("cycles", 1) for r in rows), default=1)
     a.set_xlabel("wall location uncertainty zeta [mm]")
     a.set_ylabel("peak normal force [N]")
-    a.set_title("Peak normal force (as read; faint: true)")
+    a.set_title(f"Peak normal force over {cycles} cycles (as read; faint: true; x: stopped)",
+                fontsize=10)
     b.set_xlabel("wall location uncertainty zeta [mm]")
-    b.set_ylabel("rebounds [count]")
-    b.set_title("Rebounds (as read: force back to ~0 and up again)")
+    b.set_ylabel("rebounds in one cycle [count]")
+    b.set_yscale("symlog", linthresh=1.0)
+    b.set_title("Rebounds a cycle (as read: force back to ~0 and up again)", fontsize=10)
     for ax in (a, b):
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
     return fig
 
 
