@@ -247,6 +247,7 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
         peaks = [x.summary["peak_normal_force_N"] for x in c]
         rows.append({
             "mode": r.mode, "force_rate_hz": r.rate_hz, "contacts": len(c),
+            "law": r.cfg["servo"]["law"],
             "sample_delay_s": sample, "switching_delay_s": switch,
             "formula_sample_delay_s": formula["sample_delay_s"],
             "formula_switching_delay_s": formula["switching_delay_s"],
@@ -307,7 +308,7 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                     fault = str(e)
                     s = summarize(cfg, *_until_safe_stop(cfg, e))
                 rows.append({"zeta_m": zeta, "speed": speed, "control": control,
-                             "cycles": cycles,
+                             "law": cfg["servo"]["law"], "cycles": cycles,
                              "peak_normal_force_N": s["peak_normal_force_N"],
                              "rebounds": s["rebounds"],
                              "observed_peak_normal_force_N": s["observed_peak_normal_force_N"],
@@ -481,12 +482,21 @@ def _range_ms(s: dict | None) -> str:
     return f"{s['min'] * 1e3:.2f} / {s['p50'] * 1e3:.2f} / {s['max'] * 1e3:.2f}"
 
 
+def _plug_in_line(rows: Sequence[dict]) -> list[str]:
+    """A line naming the control law above a table whose runs ran a plug-in law (the
+    thesis's own controller goes unnamed)."""
+    # (a law outside the servo's own package is a plug-in, as rig.summary.law_title says)
+    laws = sorted({r.get("law", "") for r in rows if not r.get("law", "servo_dsp.")
+                   .startswith("servo_dsp.")})
+    return [f"Control law: {', '.join(laws)} (a plug-in, docs/plugins.md)", ""] if laws else []
+
+
 def modes_markdown(rows: Sequence[dict]) -> str:
     """The mode comparison as a Markdown table (delays in ms: min / p50 / max)."""
     head = ("| mode | force rate Hz | contacts | sample delay ms | force age ms | formula ms "
             "| vs formula (delay; age) | switching delay ms | formula ms | vs formula "
             "| filter delay ms (group) | peak N | rise ms | overshoot % | 30-40 Hz N |")
-    lines = [head, "|" + "---|" * 15]
+    lines = [*_plug_in_line(rows), head, "|" + "---|" * 15]
     for r in rows:
         fs, fw = r["formula_sample_delay_s"], r["formula_switching_delay_s"]
         lines.append(
@@ -505,7 +515,8 @@ def modes_markdown(rows: Sequence[dict]) -> str:
 def transition_markdown(rows: Sequence[dict]) -> str:
     """The thesis's two tables in one: peak force and rebounds per zeta, speed, control,
     cycle by cycle."""
-    lines = ["| speed | zeta mm | control | observed peak N | observed peak per cycle N "
+    lines = [*_plug_in_line(rows),
+             "| speed | zeta mm | control | observed peak N | observed peak per cycle N "
              "| observed rebounds per cycle | true peak N | true rebounds | estimate drift "
              "| force error L2 (N s^0.5) | fault |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -179,3 +179,14 @@ def test_a_safe_stop_under_a_four_process_clock_still_gives_its_row():
     assert s["sim_time_s"] < 12.0  # it ended at the trip, not at the cycle's end
     with pytest.raises(RigFaultError, match="plant exited"):
         bench._until_safe_stop(cfg, RigFaultError("plant", "plant exited with status 9"))
+
+
+def test_a_bench_table_names_a_plug_in_law_and_not_the_thesiss_own():
+    row = {"speed": "low", "zeta_m": 0.005, "control": "transition", "cycles": 1,
+           "observed_peak_normal_force_N": 50.0, "observed_peak_per_cycle_N": [50.0],
+           "observed_rebounds_per_cycle": [0], "peak_normal_force_N": 60.0, "rebounds": 0,
+           "estimate_drift": 0.01, "force_error_l2": 4.0, "fault": None}
+    own = bench.transition_markdown([{**row, "law": "servo_dsp.complete_task:CompleteTask"}])
+    plug = bench.transition_markdown([{**row, "law": "mylaws.impedance:Impedance"}])
+    assert own.startswith("| speed |")
+    assert plug.splitlines()[0].startswith("Control law: mylaws.impedance:Impedance")
