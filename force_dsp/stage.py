@@ -18,6 +18,10 @@ from shared.telemetry import FORCE_SAMPLES
 
 Sink = Callable[[str, int, dict], None]
 
+# Ticks of sampling instants the lock-step stage computes at a time (a few milliseconds of
+# numpy per window; the window's instants and bounds, not the run's, stay in memory).
+_WINDOW = 1000
+
 
 class ForceDspStage:
     def __init__(self, cfg: dict, n_ticks: int, sink: Sink, history_s: float = 0.0) -> None:
@@ -29,11 +33,32 @@ class ForceDspStage:
         # history_s under the wall clock, where the plant may run ahead of a late DSP
         keep = max(4, int(round(max(2 * cfg["servo"]["period_s"], history_s) / h)) + 2)
         self.lines = AnalogLines(h, keep)
-        self.schedule = sample_times_ns(cfg, 0, n_ticks * self.T)
-        # where each tick's sampling instants start in the schedule (tick k: [b_k, b_k+1))
-        self._bounds = np.searchsorted(self.schedule, np.arange(n_ticks + 1) * self.T).tolist()
+        self.cfg, self.n_ticks = cfg, n_ticks
+        # the lock-step clocks' sampling instants, a window of _WINDOW ticks at a time (the
+        # whole run's would grow with its length): tick k samples _times[b[j]:b[j+1]],
+        # j = k - _k0
+        self._k0 = -1
+        self._times = np.zeros(0, np.int64)
+        self._b: list[int] = []
         self.held = Held(FORCE_RECORD, published)  # records published after t_k+1
         self.sink = sink
+
+    @property
+    def schedule(self) -> np.ndarray:
+        """Every sampling instant of the run (ns; the wall clock's interrupt schedule)."""
+        return sample_times_ns(self.cfg, 0, self.n_ticks * self.T)
+
+    def _window(self, k: int) -> None:
+        """The sampling instants of the window of ticks holding tick k: the run's schedule
+        (sample_times_ns from 0 to the run's end) cut at the ticks by value, as one
+        schedule of the whole run would be (a tick's margin each side covers rounding)."""
+        k0 = k - k % _WINDOW
+        k1 = min(k0 + _WINDOW, self.n_ticks)
+        T = self.T
+        self._times = sample_times_ns(self.cfg, max(0, (k0 - 1) * T),
+                                      min(self.n_ticks, k1 + 1) * T)
+        self._b = np.searchsorted(self._times, np.arange(k0, k1 + 1) * T).tolist()
+        self._k0 = k0
 
     def prime(self) -> None:
         """Load the DSP's compiled kernels before the run (see ServoCore.prime)."""
@@ -71,10 +96,13 @@ class ForceDspStage:
     def step(self, k: int) -> np.ndarray:
         """Sample [t_k, t_k+1); the records published by t_k+1."""
         t1 = (k + 1) * self.T
-        b = self._bounds
-        i0, i1 = (b[k], b[k + 1]) if k + 1 < len(b) else (self.schedule.size,) * 2
+        j = k - self._k0
+        if k < self.n_ticks and not 0 <= j < len(self._b) - 1:
+            self._window(k)
+            j = k - self._k0
+        i0, i1 = (self._b[j], self._b[j + 1]) if k < self.n_ticks else (0, 0)
         if i1 > i0:
-            self.held.add(self.sample(self.schedule[i0:i1]))
+            self.held.add(self.sample(self._times[i0:i1]))
         return self.held.release(t1)
 
     def sample(self, times: np.ndarray, clock: Callable[[], int] | None = None) -> np.ndarray:

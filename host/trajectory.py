@@ -1,6 +1,8 @@
-"""Off-line trajectory generation (docs/model.md): the host computes the whole run's
-desired motion before anything starts and downloads it to the servo DPRAM as a table, one
-row per servo tick.
+"""Off-line trajectory generation (docs/model.md): the host computes the run's desired
+motion before anything starts and downloads it to the servo DPRAM as a table, one row per
+servo tick of one task cycle, with how many cycles the run repeats it (every cycle plans
+the same path, so the table, and what the servo builds from it, does not grow with the
+run's length).
 
 Every segment is a quintic in time with position, velocity and acceleration matched at
 both ends, so the whole path is C^2. Contact tasks are planned in surface coordinates
@@ -35,7 +37,8 @@ class TrajectoryError(ValueError):
 
 @dataclass
 class Trajectory:
-    """The downloaded table: one row per servo tick k (time k * period)."""
+    """The downloaded table: one row per servo tick of a task cycle (row r at time
+    r * period into the cycle); tick k of the run is row k % rows of cycle k // rows."""
 
     period: float
     q: np.ndarray  # (N, 2) desired joint angles
@@ -45,14 +48,20 @@ class Trajectory:
     v: np.ndarray
     a: np.ndarray
     phase: np.ndarray  # (N,) int8, FREE..RETURN
-    cycle: np.ndarray  # (N,) int32
     contact_force: np.ndarray  # (N,) desired normal force, N (0 off the surface)
     # (N, 6) surface coordinates s, sd, sdd, u, ud, udd of Cartesian contact-task segments
     # (zeros on joint-space segments): what the servo's trajectory modification edits.
     surf: np.ndarray
+    cycles: int = 1  # how many times the run repeats the table
+
+    @property
+    def rows(self) -> int:
+        """The table's rows: the ticks of one task cycle."""
+        return self.q.shape[0]
 
     def __len__(self) -> int:
-        return self.q.shape[0]
+        """The run's ticks: every cycle's."""
+        return self.rows * self.cycles
 
     @property
     def duration(self) -> float:
@@ -179,15 +188,12 @@ class _Builder:
         self.t_end += T
 
     def build(self, cycles: int) -> Trajectory:
+        """One cycle's table, repeated `cycles` times by the run."""
         parts = [np.concatenate([r[i] for r in self.rows]) for i in range(6)]
         phase = np.concatenate([np.full(r[0].shape[0], r[6], np.int8) for r in self.rows])
         force = np.concatenate([np.full(r[0].shape[0], r[7]) for r in self.rows])
-        n = phase.size
-        tile = [np.tile(x, (cycles, 1)) for x in parts]
-        surf = np.tile(np.concatenate(self.surf_rows), (cycles, 1))
-        return Trajectory(self.period, *tile, np.tile(phase, cycles),
-                          np.repeat(np.arange(cycles, dtype=np.int32), n), np.tile(force, cycles),
-                          surf)
+        return Trajectory(self.period, *parts, phase, force, np.concatenate(self.surf_rows),
+                          cycles)
 
 
 def _contact_task(cfg: dict) -> Trajectory:
@@ -309,14 +315,15 @@ def generate(cfg: dict) -> Trajectory:
 
 def check(cfg: dict, traj: Trajectory) -> None:
     """Refuse a table the arm cannot follow: not finite, past the joint limit switches,
-    singular, too fast or torque-infeasible."""
+    singular, too fast or torque-infeasible (its one cycle: every cycle repeats it, so
+    the first failure is in the first)."""
     a, m = cfg["plant"]["arm"], cfg["plant"]["motor"]
     p1, p2, p3 = a["p1"], a["p2"], a["p3"]
     limit = np.array(m["torque_limit"]) * cfg["task"]["torque_margin"]
     qd_max = 2 * math.pi * m["speed_limit_rev_s"]
     min_sin = cfg["task"]["min_sin_q2"]
     q, qd, qdd = traj.q, traj.qd, traj.qdd
-    times = np.arange(len(traj)) * traj.period
+    times = np.arange(traj.rows) * traj.period
     bad = np.flatnonzero(~(np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(qd), axis=1)
                            & np.all(np.isfinite(qdd), axis=1)))
     if bad.size:  # NaN fails every comparison below: it must be caught first
@@ -354,7 +361,7 @@ def check(cfg: dict, traj: Trajectory) -> None:
         (p2 + p3 * c2) * qdd[:, 0] + p2 * qdd[:, 1] + h * qd[:, 0] ** 2))
     if cfg["plant"]["contact"]["surface"] != "none" and np.any(traj.contact_force > 0):
         sc = SurfaceCoords(cfg)
-        n = (np.tile(sc.n, (len(traj), 1)) if sc.kind != "cylinder"
+        n = (np.tile(sc.n, (traj.rows, 1)) if sc.kind != "cylinder"
              else (traj.p - sc.c) / np.linalg.norm(traj.p - sc.c, axis=1)[:, None])
         J = _jacobians(q, a["l1"], a["l2"])
         tau = tau - np.einsum("nji,nj->ni", J, n) * traj.contact_force[:, None]

@@ -222,15 +222,21 @@ def run(experiment: str | None = None, mode: int | None = None,
 def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
              live: Any = None) -> Run:
     from host.trajectory import TrajectoryError
-    from rig.summary import summarize
+    from rig.summary import Summarizer, summarize
 
+    # with a log the summary is accumulated as the messages come and none is kept (the
+    # run's memory then does not grow with its simulated time; Run.messages reads them
+    # back from the log); a run kept in memory only holds them
+    summarizer = Summarizer(cfg) if out_dir is not None else None
     try:
-        messages, facts = _runner(cfg)(cfg, out_dir, progress, live=live)
+        messages, facts = _runner(cfg)(cfg, out_dir, progress, live=live,
+                                       summarizer=summarizer)
     except TrajectoryError as e:
         raise UsageError(f"rig run: {e}") from None
     except ConfigError as e:
         raise UsageError(str(e)) from None
-    summary = summarize(cfg, messages, facts)
+    summary = (summarizer.summary(facts) if summarizer is not None
+               else summarize(cfg, messages, facts))
     if out_dir is not None:
         part = out_dir / "summary.json.part"  # whole or absent: a full disk leaves no torn one
         try:
@@ -240,7 +246,7 @@ def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
             part.unlink(missing_ok=True)
             raise UsageError(f"rig run: cannot write {out_dir / 'summary.json'}: "
                              f"{e.strerror or e}") from None
-    return Run(cfg, summary, messages, out_dir)
+    return Run(cfg, summary, None if summarizer is not None else messages, out_dir)
 
 
 def load(path: str | Path) -> Run:
@@ -290,17 +296,28 @@ def _seconds(name: str, values: Any) -> tuple[str, Any]:
 class Run:
     """One rig run: its summary (summary.json's mapping), its resolved config, its
     channels and their messages. path: the folder its files are in (None: kept in
-    memory only)."""
+    memory only). kept: the messages, if they are held in memory (None: read from the
+    log when first asked for)."""
 
     config: dict
     summary: dict
-    messages: dict[str, list[tuple[int, dict]]] = field(repr=False)
+    kept: dict[str, list[tuple[int, dict]]] | None = field(default=None, repr=False)
     path: Path | None = None
     mcap: Path | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.mcap is None and self.path is not None and (self.path / "run.mcap").is_file():
             self.mcap = self.path / "run.mcap"
+
+    @property
+    def messages(self) -> dict[str, list[tuple[int, dict]]]:
+        """Every message by topic, {topic: [(log time ns, message)]}: a run with a log
+        kept none while it ran, so they are read from it the first time (and then held)."""
+        if self.kept is None:
+            from rig.recorder import read_channels
+
+            self.kept = read_channels(self.mcap) if self.mcap is not None else {}
+        return self.kept
 
     def __repr__(self) -> str:
         from rig.summary import law_title

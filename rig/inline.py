@@ -123,10 +123,11 @@ def run_ticks(cfg: dict, table_ticks: int) -> int:
 
 
 def table_of(traj) -> dict:  # noqa: ANN001
-    """The downloaded trajectory as the servo DPRAM's table."""
+    """The downloaded trajectory as the servo DPRAM's table: one task cycle's rows, and
+    how many cycles the run repeats them."""
     return {"q": traj.q, "qd": traj.qd, "qdd": traj.qdd, "phase": traj.phase,
-            "cycle": traj.cycle, "contact_force": traj.contact_force, "surf": traj.surf,
-            "period": traj.period}
+            "contact_force": traj.contact_force, "surf": traj.surf,
+            "period": traj.period, "cycles": traj.cycles}
 
 
 class InlineRig:
@@ -201,8 +202,10 @@ class InlineRig:
 
 
 def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None,
-               live: object = None) -> tuple[dict, dict]:
-    """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts)."""
+               live: object = None, summarizer: object = None) -> tuple[dict, dict]:
+    """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts).
+    summarizer: a rig.summary.Summarizer fed every message as it comes; then no message
+    is kept ({})."""
     from rig.recorder import Recorder
 
     if cfg["inject"]["events"]:
@@ -215,7 +218,10 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
                     live=live) if out_dir is not None or live is not None else None)
     try:
         def emit(topic: str, t_ns: int, msg: dict) -> None:
-            messages.setdefault(topic, []).append((t_ns, msg))
+            if summarizer is not None:
+                summarizer.add(topic, t_ns, msg)
+            else:
+                messages.setdefault(topic, []).append((t_ns, msg))
             if rec is not None:
                 rec.write(topic, t_ns, msg)
 

@@ -50,9 +50,10 @@ ESTOP_WAIT_S = 1.0
 
 def run_processes(cfg: dict, out_dir: Path | None,
                   progress: Callable[[int, int], None] | None = None,
-                  live: object = None) -> tuple[dict, dict]:
+                  live: object = None, summarizer: object = None) -> tuple[dict, dict]:
     """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
-    facts) like rig.inline.run_inline.
+    facts) like rig.inline.run_inline (summarizer: a rig.summary.Summarizer fed every
+    message as it comes, and then no message is kept: {}).
 
     Supervision, and its bounds (docs/faults.md): a processor that dies is noticed by the
     death watch as soon as the kernel has torn it down (a few ms); one that hangs, when its
@@ -70,7 +71,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     traj = generate(cfg)
     table = table_of(traj)
     n_ticks = run_ticks(cfg, len(traj))
-    lay = layouts(len(traj))
+    lay = layouts(traj.rows)  # the table holds one task cycle
     remove_dead()  # a rig whose every process was killed at once left its boards
     _check_shm(lay)
     token = f"rig{os.getpid()}_{secrets.token_hex(4)}"
@@ -79,7 +80,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     # live: a rig.live.LiveView served every message too
     rec = (Recorder(out_dir / "run.mcap" if out_dir is not None else None, config=cfg,
                     live=live) if out_dir is not None or live is not None else None)
-    log = _Log(rec)
+    log = _Log(rec, summarizer)
     bells: dict[str, Doorbell] = {}
     deaths: _DeathWatch | None = None
     pss: dict[str, float] | None = None
@@ -104,7 +105,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
                                  f"({Board.size(parts) / 2**20:.1f} MiB): "
                                  f"{e.strerror or e}") from None
         bells = {p: Doorbell(_CTX) for p in (*PROCESSORS, "recorder")}
-        spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, len(traj), n_ticks,
+        spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, traj.rows, n_ticks,
                        bells, traj.q[0].copy(), traj.qd[0].copy(), os.getpid(),
                        None if out_dir is None else str(out_dir))
         targets = {"plant": (plant_main, (spec,)), "force_dsp": (force_dsp_main, (spec,)),
@@ -317,24 +318,29 @@ def _check_shm(lay: dict[str, tuple]) -> None:
     free = st.f_bavail * st.f_frsize
     if free < need:
         raise SetupError(f"{SHM_DIR} has {free / 2**20:.1f} MiB free; the boards of this run "
-                         f"need {need / 2**20:.1f} MiB (a longer run's trajectory table is "
-                         f"larger; give the container a bigger /dev/shm)")
+                         f"need {need / 2**20:.1f} MiB (give the container a bigger "
+                         f"/dev/shm)")
 
 
 class _Log:
     """The recorder's side of the telemetry mailboxes: every message into the MCAP and
-    into memory (for the summary), and each processor's last word: "done" (with a safe
-    stop's reason, if any), "error" (why it failed) or "aborted"."""
+    into the summarizer (or, without one, into memory for the summary), and each
+    processor's last word: "done" (with a safe stop's reason, if any), "error" (why it
+    failed) or "aborted"."""
 
-    def __init__(self, rec) -> None:  # noqa: ANN001 - a rig.recorder.Recorder or None
+    def __init__(self, rec, summarizer) -> None:  # noqa: ANN001 - Recorder, Summarizer
         self.rec = rec
+        self.summarizer = summarizer
         self.boxes: list = []
         self.messages: dict[str, list[tuple[int, dict]]] = {}
         self.done: dict[str, dict] = {}
         self.errors: dict[str, str] = {}
 
     def write(self, topic: str, t_ns: int, msg: dict) -> None:
-        self.messages.setdefault(topic, []).append((t_ns, msg))
+        if self.summarizer is not None:
+            self.summarizer.add(topic, t_ns, msg)
+        else:
+            self.messages.setdefault(topic, []).append((t_ns, msg))
         if self.rec is not None and not self.rec.closed:  # closed: a fault after the end
             self.rec.write(topic, t_ns, msg)
 

@@ -25,19 +25,34 @@ OFF_N = 1.0
 
 def observed_rebounds(f_n: np.ndarray, on_n: float = ON_N, off_n: float = OFF_N) -> int:
     """Rebounds in a series of normal-force reads (N), with the hysteresis above."""
-    if on_n <= off_n:
-        raise ValueError(f"on threshold {on_n} N must be above off threshold {off_n} N")
-    f = np.asarray(f_n, dtype=float)
-    in_contact, lost, rebounds = False, False, 0
-    for x in f:
-        if not in_contact:
-            if x >= on_n:
-                in_contact = True
-                if lost:
-                    rebounds += 1
-        elif x <= off_n:
-            in_contact, lost = False, True
-    return rebounds
+    counter = ReboundCounter(on_n, off_n)
+    counter.feed(f_n)
+    return counter.rebounds
+
+
+class ReboundCounter:
+    """observed_rebounds over a series fed in pieces (the summary counts them as the
+    servo's batches arrive): the same hysteresis, its state kept between pieces."""
+
+    def __init__(self, on_n: float = ON_N, off_n: float = OFF_N) -> None:
+        if on_n <= off_n:
+            raise ValueError(f"on threshold {on_n} N must be above off threshold {off_n} N")
+        self.on_n, self.off_n = on_n, off_n
+        self.in_contact, self.lost, self.rebounds = False, False, 0
+
+    def feed(self, f_n: np.ndarray) -> None:
+        """The next reads of the series, in order."""
+        on_n, off_n = self.on_n, self.off_n
+        in_contact, lost, rebounds = self.in_contact, self.lost, self.rebounds
+        for x in np.asarray(f_n, dtype=float):
+            if not in_contact:
+                if x >= on_n:
+                    in_contact = True
+                    if lost:
+                        rebounds += 1
+            elif x <= off_n:
+                in_contact, lost = False, True
+        self.in_contact, self.lost, self.rebounds = in_contact, lost, rebounds
 
 
 def observed_peak(f_n: np.ndarray) -> float:

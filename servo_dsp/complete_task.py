@@ -55,14 +55,14 @@ class CompleteTask(ServoLaw):
         self.e_vfn = 0.0
 
     def step(self, inp: LawInput) -> LawOutput:
-        k, q, qd = inp.k, inp.q, inp.qd
+        q, qd = inp.q, inp.qd
         dec = self.supervisor.step(inp.phase, inp.cycle, inp.f_n)
         law = dec.law
         if dec.impact:
             self.modifier.activate(q)
         if dec.settled:
             self.modifier.settle(q)
-        d = self.modifier.desired(k)
+        d = self.modifier.desired(inp.row)
         g = self.gains
         if law == MOTION:
             t1, t2, ev1, ev2, db1, db2, db3 = motion_law(q, qd, d, self.beta_hat, g.fv, g.lam,
@@ -77,7 +77,7 @@ class CompleteTask(ServoLaw):
                                               g.sign_boundary, self.surface.geom, self.l1,
                                               self.l2)
         else:
-            sigma = self.sigma_mode * self._travel[k]
+            sigma = self.sigma_mode * self._travel[inp.row]
             t1, t2, ev1, ev2, e_fn, dxi = hybrid_law(
                 q, qd, d, self.beta_hat, g.fv, g.lam, g.beta_f, g.gamma_f, self.surface.geom,
                 self.l1, self.l2, inp.f_n, inp.f_nd, self.e_vfn, self.xi_hat, sigma)

@@ -68,9 +68,14 @@ class ServoCore:
         self.surface = ServoSurface(cfg)
         self.limits = np.array(s["joint_limits_rad"])
         self._lim = tuple(float(x) for x in self.limits.ravel())
+        # the table is one task cycle's rows, repeated table["cycles"] times: tick k reads
+        # row k % rows of cycle k // rows (the last row of the last cycle past the end), so
+        # what the servo builds from it does not grow with the number of cycles
         self._rows = table["phase"].size
+        self._cycles = int(table["cycles"])
+        self._ticks = self._rows * self._cycles
         # per-row lookups as Python lists: indexing a numpy array per tick boxes a scalar
-        self._phase, self._cycle = table["phase"].tolist(), table["cycle"].tolist()
+        self._phase = table["phase"].tolist()
         self._force = table["contact_force"].tolist()
         # interlocks: the force DSP's safety limit (its flag, or the field's magnitude), the
         # amplifiers' peak torque (the command is counted over it, and a run of it longer
@@ -132,9 +137,12 @@ class ServoCore:
         """(torque, the tick's /servo/tick row (a TickRow), the law's own telemetry
         or None) for tick inp.k; the torque takes effect at t_k + dt. The arithmetic is on
         Python floats (tolist): a numpy scalar costs several times as much per operation."""
-        k = min(inp.k, self._rows - 1)
-        phase = self._phase[k]
-        cycle = self._cycle[k]
+        k = inp.k
+        if k < self._ticks:
+            cycle, row = divmod(k, self._rows)
+        else:
+            cycle, row = self._cycles - 1, self._rows - 1
+        phase = self._phase[row]
         q, qd = inp.q, inp.qd
         q1, q2 = q.tolist()
         qd1, qd2 = qd.tolist()
@@ -153,7 +161,7 @@ class ServoCore:
         law = STOPPED
         tau = _ZERO2
         t1 = t2 = ev1 = ev2 = 0.0
-        q_d, qd_d, qdd_d = self._plan[k]
+        q_d, qd_d, qdd_d = self._plan[row]
         des = None  # the desired q, qd the law reports (the plan's row if it does not)
         if self.fault == FAULT_NONE:
             try:
@@ -162,7 +170,8 @@ class ServoCore:
                     self.law.new_cycle(cycle)
                 out = self.law.step(_law_input((  # LawInput(...), made faster
                     k, k * self.period, q, qd, q_d, qd_d, qdd_d, phase, cycle, f_n, f_t,
-                    self._force[k], (nx, ny), (tx, ty), inp.force, inp.force_sample_ns)))
+                    self._force[row], (nx, ny), (tx, ty), inp.force, inp.force_sample_ns,
+                    row)))
             except Exception as e:  # noqa: BLE001 - a law's failure is a safe stop
                 self._law_fault(f"raised {type(e).__name__}: {_one_line(e)}", inp.k)
             else:
@@ -224,7 +233,7 @@ class ServoCore:
         t_k = inp.k * self.period_ns
         return tau, _tick_row((
             inp.k, t_k, t_k + self.dt_ns, law, phase, cycle, q1, q2, qd1, qd2, des[0], des[1],
-            des[2], des[3], ev1, ev2, t1, t2, f_n, f_t, self._force[k], inp.force_sample_ns,
+            des[2], des[3], ev1, ev2, t1, t2, f_n, f_t, self._force[row], inp.force_sample_ns,
             inp.force_window, est[0], est[1], est[2], est[3], est[4], self.fault,
         )), self._extra
 

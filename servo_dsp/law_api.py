@@ -47,9 +47,11 @@ class LawSetup:
     path: str                     # the import path servo.law named
     cfg: Mapping[str, Any]        # the run's resolved config (read, do not change)
     params: Any                   # the law's Params from servo.law_params (None: none)
-    # The downloaded trajectory, read-only arrays of N rows: q, qd, qdd (N, 2) rad, rad/s,
-    # rad/s^2; phase (N,) FREE..RETURN (shared.records); cycle (N,); contact_force (N,) N;
-    # surf (N, 6) the plan's surface coordinates s, sd, sdd, u, ud, udd; period (s).
+    # The downloaded trajectory: one task cycle of N rows, as read-only arrays (the run
+    # repeats it `cycles` times; LawInput.row is the row of a tick): q, qd, qdd (N, 2) rad,
+    # rad/s, rad/s^2; phase (N,) FREE..RETURN (shared.records); contact_force (N,) N;
+    # surf (N, 6) the plan's surface coordinates s, sd, sdd, u, ud, udd; period (s);
+    # cycles (int).
     table: Mapping[str, Any]
     surface: ServoSurface         # the servo's believed surface model (this law's copy)
 
@@ -62,22 +64,23 @@ class LawSetup:
 class LawInput(NamedTuple):
     """The declared inputs of one tick (read-only: copy an array before keeping it)."""
 
-    k: int                  # tick, and the plan's row (the last row past its end)
+    k: int                  # tick
     t: float                # t_k = k T_s, s
     q: np.ndarray           # (2,) resolver angles, rad (quantised)
     qd: np.ndarray          # (2,) resolver-to-digital velocity, rad/s
-    q_d: np.ndarray         # (2,) the plan's row k: position, rad
+    q_d: np.ndarray         # (2,) the plan's row (`row`): position, rad
     qd_d: np.ndarray        # (2,) velocity, rad/s
     qdd_d: np.ndarray       # (2,) acceleration, rad/s^2
-    phase: int              # the plan's phase at row k: FREE, APPROACH, CONTACT, LEAVE, RETURN
-    cycle: int              # the task cycle of row k
+    phase: int              # the plan's phase at the row: FREE, APPROACH, CONTACT, LEAVE, RETURN
+    cycle: int              # the task cycle of tick k
     f_n: float              # force read, along the surface model's outward normal n, N
     f_t: float              # force read, along its tangent t, N
-    f_nd: float             # the plan's desired normal force at row k, N
+    f_nd: float             # the plan's desired normal force at the row, N
     normal: tuple[float, float]   # n at the tip (world x, y)
     tangent: tuple[float, float]  # t at the tip (world x, y)
     force: np.ndarray       # (3,) the force field as read: Fx, Fy, Fz, tool frame, N
     force_sample_ns: int    # sample time of the newest sample behind it (-1: none yet)
+    row: int = 0            # the plan's row of tick k: k - cycle * rows (the last past the end)
 
 
 class LawOutput(NamedTuple):

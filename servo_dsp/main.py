@@ -52,7 +52,7 @@ class Servo(Processor):
         if peer.aborted():
             raise Aborted
         table = rows_to_table(RingReader(peer.reader("servo.table")).read(),
-                              spec.cfg["servo"]["period_s"])
+                              spec.cfg["servo"]["period_s"], spec.cfg["task"]["cycles"])
         self.resolver_ring = peer.reader("motor.resolver")
         self.field_ring = peer.reader("servo.field")
         self.estop = peer.reader("servo.estop")

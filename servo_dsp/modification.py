@@ -29,7 +29,8 @@ Desired = tuple[float, float, float, float, float, float]
 
 
 class Modifier:
-    """Holds the plan and, once an impact has located the surface, rewrites its rows."""
+    """Holds the plan (one task cycle's rows: the modification is per cycle) and, once an
+    impact has located the surface, rewrites its rows."""
 
     def __init__(self, table: dict, surface: ServoSurface, elbow: str, depth: float) -> None:
         self.table = table
@@ -82,7 +83,8 @@ class Modifier:
         self._dq = None
 
     def desired(self, k: int) -> Desired:
-        """Row k of the plan, modified if an impact has located the surface."""
+        """Row k of the plan (a tick's row in its cycle), modified if an impact has
+        located the surface."""
         t = self.table
         plan = self._plan[k]
         if not self.active:

@@ -43,7 +43,7 @@ class ServoStage:
         self.sink = sink
         self.ticks: list[TickRow] = []  # /servo/tick rows not yet sent
         self.batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
-        self.n = table["phase"].size
+        self.n = table["phase"].size * table["cycles"]  # the run's ticks
         self.last_law = -1
         self.field = np.zeros(1, FORCE_FIELD)
         self.field["sample_ns"] = -1

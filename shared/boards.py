@@ -21,14 +21,16 @@ def layouts(table_rows: int) -> dict[str, tuple[Part, ...]]:
 
 def table_to_rows(table: dict) -> np.ndarray:
     rows = np.zeros(table["phase"].size, TABLE_ROW)
-    for k in ("q", "qd", "qdd", "phase", "cycle", "contact_force", "surf"):
+    for k in ("q", "qd", "qdd", "phase", "contact_force", "surf"):
         rows[k] = table[k]
     return rows
 
 
-def rows_to_table(rows: np.ndarray, period: float) -> dict:
-    t = {k: rows[k].copy() for k in ("q", "qd", "qdd", "cycle", "contact_force", "surf")}
+def rows_to_table(rows: np.ndarray, period: float, cycles: int) -> dict:
+    """The servo's table from the downloaded rows (one task cycle, repeated `cycles`
+    times by the run)."""
+    t = {k: rows[k].copy() for k in ("q", "qd", "qdd", "contact_force", "surf")}
     t["phase"] = rows["phase"].astype(np.int8)
-    t["cycle"] = t["cycle"].astype(np.int32)
     t["period"] = period
+    t["cycles"] = cycles
     return t

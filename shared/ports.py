@@ -36,7 +36,7 @@ LAUNCHER = "launcher"  # creates and unlinks every board; records and supervises
 I64 = np.dtype(np.int64)
 TABLE_ROW = np.dtype([
     ("q", np.float64, 2), ("qd", np.float64, 2), ("qdd", np.float64, 2),
-    ("phase", np.int64), ("cycle", np.int64), ("contact_force", np.float64),
+    ("phase", np.int64), ("contact_force", np.float64),
     ("surf", np.float64, 6),
 ])
 TELEMETRY_BYTES = 1 << 21

@@ -152,14 +152,15 @@ def _small_shm_works() -> bool:
 
 @pytest.mark.skipif(not _small_shm_works(), reason="needs root and a mount namespace")
 def test_a_dev_shm_too_small_for_the_boards_is_refused_before_the_run(tmp_path):
-    # Docker's default /dev/shm (64 MB) against a 200-cycle run's trajectory table
-    script = (f"mount -t tmpfs -o size=64m tmpfs /dev/shm && exec {sys.executable} -m "
+    # a /dev/shm smaller than the boards (about 9 MiB, whatever the cycles: the table holds
+    # one task cycle, so Docker's default 64 MB holds even a 1000-cycle run's)
+    script = (f"mount -t tmpfs -o size=4m tmpfs /dev/shm && exec {sys.executable} -m "
               f"rig.cli run --cycles 200 --out {tmp_path}")
     r = subprocess.run(["unshare", "-m", "sh", "-c", script], cwd=ROOT, env=ENV,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
     (line,) = r.stderr.strip().splitlines()
-    assert line.startswith("error: /dev/shm has 64.0 MiB free; the boards of this run need")
+    assert line.startswith("error: /dev/shm has 4.0 MiB free; the boards of this run need")
 
 
 def test_the_boards_space_check_reads_dev_shm(monkeypatch):
