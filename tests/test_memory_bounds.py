@@ -24,7 +24,7 @@ from rig.recorder import read_channels
 from rig.summary import TOPICS, Summarizer, summarize
 from servo_dsp.core import ServoCore
 from shared.config import load_config
-from shared.records import FREE
+from shared.records import FORCE_RECORD, FREE
 
 # the wall task at high speed, its segments a quarter as long: 3 s cycles
 SHORT = {"task.wall.high_speed_time_scale": 0.25, "task.speed": "high"}
@@ -163,7 +163,7 @@ def test_the_force_dsp_samples_a_window_of_ticks_at_a_time(rate):
 
     def sample(times: np.ndarray) -> np.ndarray:  # what tick now[0] samples
         got[now[0]] = times.copy()
-        return np.zeros(0, stage.held.dtype)
+        return np.zeros(0, FORCE_RECORD)
 
     stage.sample = sample
     for k in range(n + 1):  # the tick past the end samples nothing
