@@ -262,17 +262,26 @@ def published(records: np.ndarray, t_ns: int) -> int:
     return n
 
 
-def sample_times_ns(cfg: dict, t0_ns: int, t1_ns: int) -> np.ndarray:
-    """The force DSP's sampling instants in [t0, t1): its own clock at rate_hz from
-    phase_s, or (mode 1) the servo ticks."""
+def sampling_clock(cfg: dict) -> tuple[float | int, int]:
+    """(period, phase) in ns of the force DSP's sampling: instant i is at
+    phase + rint(i * period), i >= 0 (its own clock at rate_hz from phase_s, or in mode 1
+    the servo ticks)."""
     d = cfg["force_dsp"]
     if d["sync_with_servo"]:
-        period = to_ns(cfg["servo"]["period_s"])
-        phase = 0
-    else:
-        period = 1e9 / d["rate_hz"]
-        phase = to_ns(d["phase_s"])
+        return to_ns(cfg["servo"]["period_s"]), 0
+    return 1e9 / d["rate_hz"], to_ns(d["phase_s"])
+
+
+def sample_indices(cfg: dict, t0_ns: int, t1_ns: int) -> tuple[int, int]:
+    """[i0, i1): the indices of the sampling instants in [t0, t1)."""
+    period, phase = sampling_clock(cfg)
     i0 = int(np.ceil((t0_ns - phase) / period - 1e-9))
     i1 = int(np.ceil((t1_ns - phase) / period - 1e-9))
-    i = np.arange(max(i0, 0), max(i1, 0))
+    return max(i0, 0), max(i1, 0)
+
+
+def sample_times_ns(cfg: dict, t0_ns: int, t1_ns: int) -> np.ndarray:
+    """The force DSP's sampling instants in [t0, t1) (sampling_clock)."""
+    period, phase = sampling_clock(cfg)
+    i = np.arange(*sample_indices(cfg, t0_ns, t1_ns))
     return phase + np.rint(i * period).astype(np.int64)

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from force_dsp.adc import Adc
-from force_dsp.core import ForceDspCore, published, sample_times_ns
+from force_dsp.core import ForceDspCore, published, sample_indices, sample_times_ns, sampling_clock
 from shared.analog import AnalogLines, BoardLines
 from shared.held import Held
 from shared.records import FORCE_RECORD, to_ns
@@ -21,6 +21,26 @@ Sink = Callable[[str, int, dict], None]
 # Ticks of sampling instants the lock-step stage computes at a time (a few milliseconds of
 # numpy per window; the window's instants and bounds, not the run's, stay in memory).
 _WINDOW = 1000
+
+
+class Schedule:
+    """The run's sampling instants, sample_times_ns(cfg, 0, end_ns), as a sequence whose
+    items are computed when indexed (schedule[i], schedule.size), not an array as long
+    as the run."""
+
+    def __init__(self, cfg: dict, end_ns: int) -> None:
+        self.period, self.phase = sampling_clock(cfg)
+        self.first, last = sample_indices(cfg, 0, end_ns)
+        self.size = max(0, last - self.first)
+
+    def __len__(self) -> int:
+        return self.size
+
+    def __getitem__(self, i: int) -> int:
+        if not 0 <= i < self.size:
+            raise IndexError(f"sampling instant {i} of {self.size}")
+        # round() halves to even as np.rint does; the product is the same double
+        return self.phase + round((self.first + i) * self.period)
 
 
 class ForceDspStage:
@@ -40,13 +60,17 @@ class ForceDspStage:
         self._k0 = -1
         self._times = np.zeros(0, np.int64)
         self._b: list[int] = []
+        self._schedule: Schedule | None = None
         self.held = Held(FORCE_RECORD, published)  # records published after t_k+1
         self.sink = sink
 
     @property
-    def schedule(self) -> np.ndarray:
-        """Every sampling instant of the run (ns; the wall clock's interrupt schedule)."""
-        return sample_times_ns(self.cfg, 0, self.n_ticks * self.T)
+    def schedule(self) -> Schedule:
+        """Every sampling instant of the run (ns; the wall clock's interrupt schedule),
+        each computed when indexed."""
+        if self._schedule is None:
+            self._schedule = Schedule(self.cfg, self.n_ticks * self.T)
+        return self._schedule
 
     def _window(self, k: int) -> None:
         """The sampling instants of the window of ticks holding tick k: the run's schedule

@@ -173,6 +173,12 @@ def test_the_force_dsp_samples_a_window_of_ticks_at_a_time(rate):
     assert all(np.array_equal(got.get(k, whole[:0]), whole[bounds[k]:bounds[k + 1]])
                for k in range(n))
     assert n not in got
+    # the wall clock's interrupt schedule: the same instants, each computed when asked
+    schedule = stage.schedule
+    assert schedule.size == whole.size
+    assert [schedule[i] for i in range(schedule.size)] == whole.tolist()
+    with pytest.raises(IndexError):
+        schedule[schedule.size]
 
 
 def test_a_longer_inline_run_builds_the_same_servo(kept):
