@@ -34,6 +34,7 @@ from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
 from shared.dpram import SHM_DIR, Doorbell, remove_dead, wait_until
+from shared.ports import LAUNCHER, Handles
 from shared.process import WAIT_S, RunSpec, SilenceJudge, peak_rss_mib, pss_mib
 from shared.records import to_ns
 from shared.telemetry import RIG_FAULTS, as_message
@@ -76,6 +77,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     _check_shm(lay)
     token = f"rig{os.getpid()}_{secrets.token_hex(4)}"
     boards: dict[str, Board] = {}
+    lines: _Lines | None = None  # the launcher's handles, once the boards exist
     procs: dict[str, mp.Process] = {}
     # live: a rig.live.LiveView served every message too
     rec = (Recorder(out_dir / "run.mcap" if out_dir is not None else None, config=cfg,
@@ -104,6 +106,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
                 raise SetupError(f"{SHM_DIR}: no room for the {name} board "
                                  f"({Board.size(parts) / 2**20:.1f} MiB): "
                                  f"{e.strerror or e}") from None
+        lines = _Lines(Handles(LAUNCHER, {n: b.segment.name for n, b in boards.items()},
+                               traj.rows, {n: b.segment for n, b in boards.items()}))
         bells = {p: Doorbell(_CTX) for p in (*PROCESSORS, "recorder")}
         spec = RunSpec({n: b.segment.name for n, b in boards.items()}, cfg, traj.rows, n_ticks,
                        bells, traj.q[0].copy(), traj.qd[0].copy(), os.getpid(),
@@ -125,9 +129,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
         finally:
             gc.unfreeze()
         sigint.install([p.pid for p in procs.values()])
-        tel = boards["telemetry"]
-        clock = boards["clock"]
-        log.boxes = [(p, getattr(tel, p)) for p in PROCESSORS]
+        clock = lines
+        log.boxes = [(p, lines.telemetry[p]) for p in PROCESSORS]
         dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"], cfg["run"]["dsp_watchdog_s"],
                         log)
         deaths = _DeathWatch(procs, clock, bells, _ABORT_LOCK)
@@ -190,8 +193,8 @@ def run_processes(cfg: dict, out_dir: Path | None,
                 raise RigFaultError(p, f"{p} exited with status {proc.exitcode}")
         loop = time.perf_counter() - t_run
     except BaseException as e:
-        if "clock" in boards:
-            clock = boards["clock"]
+        if lines is not None:
+            clock = lines
             with _ABORT_LOCK:  # the death watch may be writing these registers too
                 if int(clock.abort.read()[0]) == 0:
                     if isinstance(e, RigFaultError) and e.process in PROCESSORS:
@@ -214,6 +217,9 @@ def run_processes(cfg: dict, out_dir: Path | None,
         sigint.restore()
         if deaths is not None:
             deaths.close()
+        if lines is not None:
+            log.boxes = []
+            lines.close()
         for b in boards.values():  # first: nothing below may leave a segment behind
             b.close()
             b.unlink()
@@ -242,6 +248,28 @@ def run_processes(cfg: dict, out_dir: Path | None,
 
 
 _ABORT_LOCK = threading.Lock()
+
+
+class _Lines:
+    """The launcher's handles, as the ports' table (shared/ports.py) gives them: it writes
+    the run's control lines (start_ns, abort, faulted, estop_request, release) and reads
+    the heartbeats, the servo's watermark (the progress), the executive's silent_dsp and
+    every telemetry mailbox. (It creates and unlinks the boards themselves.)"""
+
+    def __init__(self, h: Handles) -> None:
+        for part in ("start_ns", "abort", "faulted", "estop_request", "release"):
+            setattr(self, part, h.writer(f"clock.{part}"))
+        self.silent_dsp = h.reader("clock.silent_dsp")
+        self.wm_servo_dsp = h.reader("clock.wm_servo_dsp")
+        for p in PROCESSORS:
+            setattr(self, f"hb_{p}", h.reader(f"clock.hb_{p}"))
+        self.telemetry = {p: h.reader(f"telemetry.{p}") for p in PROCESSORS}
+        self._handles = h
+
+    def close(self) -> None:
+        """Drop the handles, so closing the boards unmaps them."""
+        self._handles.close()
+        self.__dict__.clear()
 
 
 class _Sigint:
@@ -413,7 +441,7 @@ class _DeathWatch:
     register takes one writer at a time, so both write under _ABORT_LOCK, and only the
     first to find the abort flag down writes them."""
 
-    def __init__(self, procs: dict[str, mp.Process], clock: Board,
+    def __init__(self, procs: dict[str, mp.Process], clock: _Lines,
                  bells: dict[str, Doorbell], lock: threading.Lock) -> None:
         import sys
 
@@ -475,7 +503,7 @@ class _Watchdog:
     keeps beating, so only the one that stopped goes quiet), or the host's executive
     found a DSP silent for dsp_limit_s."""
 
-    def __init__(self, clock: Board, procs: dict[str, mp.Process], limit_s: float,
+    def __init__(self, clock: _Lines, procs: dict[str, mp.Process], limit_s: float,
                  dsp_limit_s: float, log: _Log) -> None:
         self.limit_s = limit_s
         self.dsp_limit_s = dsp_limit_s

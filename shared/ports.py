@@ -288,11 +288,15 @@ class Handles:
     """One process's handles on the boards (attached by name, each segment once): what
     the table gives it, and nothing else."""
 
-    def __init__(self, owner: str, names: dict[str, str], table_rows: int) -> None:
+    def __init__(self, owner: str, names: dict[str, str], table_rows: int,
+                 segments: dict[str, Segment] | None = None) -> None:
+        """names: board -> its segment's name; segments: boards this process holds
+        already (the launcher, which created them), used as they are and left open."""
         self.owner = owner
         self.names = names
         self.table_rows = table_rows
-        self._segments: dict[str, Segment] = {}
+        self._held = dict(segments or {})
+        self._segments: dict[str, Segment] = dict(self._held)
         self._offsets: dict[str, dict[str, int]] = {}
         self._made: dict[tuple[str, str], object] = {}
 
@@ -320,6 +324,7 @@ class Handles:
             seg = self._segments.get(p.board)
             if seg is None:
                 seg = self._segments[p.board] = Segment.attach(self.names[p.board])
+            if p.board not in self._offsets:
                 self._offsets[p.board] = Board.offsets(layouts(self.table_rows)[p.board])
             spec = p.spec(self.table_rows)
             off = self._offsets[p.board][p.part]
@@ -336,8 +341,9 @@ class Handles:
     def close(self) -> None:
         """Drop every handle and detach (the segments stay for the others)."""
         self._made.clear()
-        for seg in self._segments.values():
-            seg.close()
+        for board, seg in self._segments.items():
+            if board not in self._held:
+                seg.close()
         self._segments.clear()
 
 
