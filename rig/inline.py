@@ -204,9 +204,11 @@ class InlineRig:
 def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None,
                live: object = None, summarizer: object = None) -> tuple[dict, dict]:
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts).
-    summarizer: a rig.summary.Summarizer fed every message as it comes; then no message
-    is kept ({})."""
-    from rig.recorder import Recorder
+    summarizer: a rig.summary.Summarizer fed every message; then no message is kept
+    ({}). With a log it is fed from the log once the run is over, a message at a time:
+    in this one process its work would otherwise add to the run's wall time (about 20 ms
+    a default cycle), as the multi-process launcher's recording loop does not."""
+    from rig.recorder import Recorder, iter_channels
 
     if cfg["inject"]["events"]:
         raise ConfigError("inject.events: fault injection needs the four processes; use "
@@ -216,12 +218,13 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     # live: a rig.live.LiveView served every message too
     rec = (Recorder(out_dir / "run.mcap" if out_dir is not None else None, config=cfg,
                     live=live) if out_dir is not None or live is not None else None)
+    from_log = summarizer is not None and out_dir is not None
     try:
         def emit(topic: str, t_ns: int, msg: dict) -> None:
-            if summarizer is not None:
-                summarizer.add(topic, t_ns, msg)
-            else:
+            if summarizer is None:
                 messages.setdefault(topic, []).append((t_ns, msg))
+            elif not from_log:
+                summarizer.add(topic, t_ns, msg)
             if rec is not None:
                 rec.write(topic, t_ns, msg)
 
@@ -252,4 +255,9 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     facts["peak_rss_mb"] = {"inline": peak_rss_mib()}
     facts["wall_time_s"] = time.perf_counter() - wall0 - startup
     facts["trajectory"] = rig.traj
+    if from_log:
+        from rig.summary import TOPICS
+
+        for topic, t_ns, msg in iter_channels(out_dir / "run.mcap", TOPICS):
+            summarizer.add(topic, t_ns, msg)
     return messages, facts

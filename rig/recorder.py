@@ -18,7 +18,7 @@ import os
 import queue
 import struct
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -289,15 +289,17 @@ def is_finished(path: str | Path) -> bool:
         return False
 
 
-def _records(f: BinaryIO, finished: bool) -> Iterator[tuple]:
+def _records(f: BinaryIO, finished: bool, streamed: bool = False) -> Iterator[tuple]:
     """(schema, channel, message) of every message in file order, CRCs validated. An
     unfinished log is read record by record to its last whole chunk (a chunk is
-    yielded only once all of it is read and its CRC checked) and no further."""
+    yielded only once all of it is read and its CRC checked) and no further. streamed:
+    a finished log is read so too (one chunk in memory at a time: mcap's seeking reader
+    held 950 MiB reading a 600 MB log), and a fault in it raises."""
     from mcap.exceptions import McapError
     from mcap.reader import StreamReader, make_reader
     from mcap.records import Channel, Message, Schema
 
-    if finished:
+    if finished and not streamed:
         yield from make_reader(f, validate_crcs=True).iter_messages(log_time_order=False)
         return
     head = f.read(len(_MAGIC))
@@ -318,6 +320,8 @@ def _records(f: BinaryIO, finished: bool) -> Iterator[tuple]:
                 ch = channels[rec.channel_id]
                 yield schemas.get(ch.schema_id), ch, rec
     except (McapError, EOFError, ValueError, KeyError, struct.error):
+        if finished:
+            raise
         return  # the torn tail: everything before it was whole
 
 
@@ -325,10 +329,23 @@ def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
     """All messages of a run's MCAP by topic, CRCs validated: {topic: [(log_time, msg)]}.
     An unfinished log (is_finished) gives what it holds up to its last whole chunk."""
     out: dict[str, list[tuple[int, dict]]] = {}
+    for topic, log_time, msg in iter_channels(path):
+        out.setdefault(topic, []).append((log_time, msg))
+    return out
+
+
+def iter_channels(path: str | Path, topics: Iterable[str] | None = None
+                  ) -> Iterator[tuple[str, int, dict]]:
+    """(topic, log_time, msg) of the log's messages in file order (of `topics` only, if
+    given), as read_channels gives them, one at a time: reading a long log back holds
+    one chunk, not every message."""
     layouts: dict[int, protolog.Layout] = {}
     finished = is_finished(path)
+    wanted = None if topics is None else set(topics)
     with open(path, "rb") as f:
-        for schema, channel, message in _records(f, finished):
+        for schema, channel, message in _records(f, finished, streamed=True):
+            if wanted is not None and channel.topic not in wanted:
+                continue
             if channel.message_encoding == "protobuf":
                 lay = layouts.get(schema.id)
                 if lay is None:
@@ -338,8 +355,7 @@ def read_channels(path: str | Path) -> dict[str, list[tuple[int, dict]]]:
                 msg = {k: v.tolist() for k, v in protolog.decode(lay, message.data).items()}
             else:
                 msg = orjson.loads(message.data)
-            out.setdefault(channel.topic, []).append((message.log_time, msg))
-    return out
+            yield channel.topic, message.log_time, msg
 
 
 def read_schemas(path: str | Path) -> dict[str, ChannelSchema]:

@@ -152,16 +152,22 @@ class _Floats:
         return self._a[:self.n]
 
 
+# The /servo/tick columns the summary reads.
+_TICK_FIELDS = ("k", "t_ns", "out_ns", "law", "phase", "cycle", "q1", "q2", "q1_d", "q2_d",
+                "f_n", "f_nd", "sample_ns", "xi_hat", "beta1", "beta2", "beta3", "fault")
+
+
 class Summarizer:
     """summary.json's figures accumulated as the telemetry arrives (Summarizer.add, in
     each topic's order; topics may interleave), so a run's memory does not grow with its
     simulated time: it keeps no message. What it holds, and what bounds it:
     - per tick: counts, firsts, lasts, extrema, and the sample delays as a histogram
       (one entry per distinct delay in ns: a few under the lock-step clocks);
-    - per task cycle: its time window and rebound count; the tracking errors of the
-      cycle under way (three float64 a tick), summed when it ends;
-    - per constrained tick: its force, normal and tangential errors (three float64: the
-      errors' L2 norms and RMS sum them in one pass, as numpy always did, so the
+    - per task cycle: its time window, rebound count and peak force read; the joint
+      angles of the cycle under way (four float64 a tick), its tracking errors summed
+      when it ends;
+    - per constrained tick: its force error and joint angles (five float64: the errors'
+      L2 norms and RMS sum them in one pass at the end, as numpy always did, so the
       figures stay bit-identical), and until the truth covers its instant, its time;
     - the plant's truth only where the force transient (first touch to the end of the
       first contact segment, decided within the first cycle: the plan repeats every
@@ -191,7 +197,8 @@ class Summarizer:
         # per cycle: [cycle, t0_ns, t_leave_ns or None, last t_ns, rebounds read, peak read]
         self.cycles: list[list] = []
         self._reads: ReboundCounter | None = None
-        self._track: list[list[np.ndarray]] = [[], [], []]  # the cycle under way: e_tip, e1, e2
+        # the cycle under way's q1, q2, q1_d, q2_d
+        self._track: list[list[np.ndarray]] = [[], [], [], []]
         self.track_l2: list[list[float]] = [[], [], []]
         self._summed = False
         # the first contact segment: 0 none yet, 1 in it, 2 ended at seg_end_ns
@@ -204,7 +211,8 @@ class Summarizer:
         self._rise_f: list[np.ndarray] = []
         # constrained ticks
         self.n_cons = 0
-        self._e, self._en, self._et = _Floats(), _Floats(), _Floats()
+        self._e = _Floats()  # force error, and the joints (q1, q2, q1_d, q2_d)
+        self._cons_q = (_Floats(), _Floats(), _Floats(), _Floats())
         self._pend_t = np.zeros(0, np.int64)  # constrained ticks the truth has not reached
         self._pend_fnd = np.zeros(0)
         self._noise_thr: np.float64 | None = None
@@ -219,7 +227,8 @@ class Summarizer:
     def add(self, topic: str, t_ns: int, msg: dict) -> None:
         """One logged message (any topic; those the summary does not read are ignored)."""
         if topic == "/servo/tick":
-            self._ticks({k: np.atleast_1d(np.asarray(v)) for k, v in msg.items()})
+            self._ticks({k: np.atleast_1d(np.asarray(msg[k])) for k in _TICK_FIELDS
+                         if k in msg})
         elif topic == "/plant/truth":
             self._truth(np.atleast_1d(np.asarray(msg["t_ns"])),
                         np.atleast_1d(np.asarray(msg["f_n"])).astype(float))
@@ -266,14 +275,7 @@ class Summarizer:
         tick), the rebounds read in it, the peak force read in the cycle, and its
         tracking errors."""
         cycle, phase, t_ns, f_n = b["cycle"], b["phase"], b["t_ns"], b["f_n"]
-        a = self.cfg["plant"]["arm"]
-
-        def tip(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-            return np.column_stack((a["l1"] * np.cos(q1) + a["l2"] * np.cos(q1 + q2),
-                                    a["l1"] * np.sin(q1) + a["l2"] * np.sin(q1 + q2)))
-
-        e_tip = np.linalg.norm(tip(b["q1"], b["q2"]) - tip(b["q1_d"], b["q2_d"]), axis=1)
-        errors = (e_tip, b["q1"] - b["q1_d"], b["q2"] - b["q2_d"])
+        joints = (b["q1"], b["q2"], b["q1_d"], b["q2_d"])
         starts = [0, *(np.flatnonzero(np.diff(cycle)) + 1).tolist(), cycle.size]
         for i, j in zip(starts[:-1], starts[1:], strict=True):
             c = int(cycle[i])
@@ -293,14 +295,24 @@ class Summarizer:
             cur[3] = t_ns[j - 1]
             m = np.max(f_n[i:j].astype(float))
             cur[5] = m if cur[5] is None else np.maximum(cur[5], m)
-            for col, e in zip(self._track, errors, strict=True):
-                col.append(e[i:j])
+            for col, x in zip(self._track, joints, strict=True):
+                col.append(x[i:j])
 
     def _end_cycle(self) -> None:
+        """The tracking errors' L2 norms of the cycle that ended (tracking_error_l2)."""
         if not self.cycles:
             return
-        for out, col in zip(self.track_l2, self._track, strict=True):
-            out.append(math.sqrt(float(np.sum(np.concatenate(col) ** 2)) * self.T))
+        a = self.cfg["plant"]["arm"]
+
+        def tip(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+            return np.column_stack((a["l1"] * np.cos(q1) + a["l2"] * np.cos(q1 + q2),
+                                    a["l1"] * np.sin(q1) + a["l2"] * np.sin(q1 + q2)))
+
+        q1, q2, q1_d, q2_d = (np.concatenate(col) for col in self._track)
+        e_tip = np.linalg.norm(tip(q1, q2) - tip(q1_d, q2_d), axis=1)
+        for out, e in zip(self.track_l2, (e_tip, q1 - q1_d, q2 - q2_d), strict=True):
+            out.append(math.sqrt(float(np.sum(e ** 2)) * self.T))
+        for col in self._track:
             col.clear()
 
     def _first_contact_segment(self, phase: np.ndarray, t_ns: np.ndarray) -> None:
@@ -334,23 +346,9 @@ class Summarizer:
         self._pend_t = np.concatenate((self._pend_t, t))
         self._pend_fnd = np.concatenate((self._pend_fnd, b["f_nd"][idx]))
         self._resolve()
-        if self.coords is not None:
-            coords, l1, l2 = self.coords, self.l1, self.l2
-            en, et = [], []
-            for i in idx:
-                q = np.array([b["q1"][i], b["q2"][i]])
-                qdes = np.array([b["q1_d"][i], b["q2_d"][i]])
-                dp = forward_kinematics(q, l1, l2) - forward_kinematics(qdes, l1, l2)
-                if coords.kind == "cylinder":
-                    r = forward_kinematics(q, l1, l2) - coords.c
-                    n = r / np.linalg.norm(r)
-                    tv = np.array([-n[1], n[0]])
-                else:
-                    n, tv = coords.n, coords.t
-                en.append(n @ dp)
-                et.append(tv @ dp)
-            self._en.extend(np.asarray(en, dtype=float))
-            self._et.extend(np.asarray(et, dtype=float))
+        if self.coords is not None:  # their normal and tangential errors: at the end
+            for col, key in zip(self._cons_q, ("q1", "q2", "q1_d", "q2_d"), strict=True):
+                col.extend(b[key][idx])
         # steady contact: the first unbroken run of constrained ticks from 0.5 s after
         # the first one
         if self._noise == 2:
@@ -382,8 +380,14 @@ class Summarizer:
         if self._rise_open:
             t_s = t_ns * 1e-9
             keep = self._in_rise_window(t_s)
-            self._rise_t.append(t_s[keep])
-            self._rise_f.append(f_n[keep])
+            if keep.any():
+                self._rise_t.append(t_s[keep])
+                self._rise_f.append(f_n[keep])
+        if (not self._pend_t.size and self._last_t_ns is not None
+                and t_ns[-1] < self._last_t_ns):
+            # older than the newest tick: no tick to come needs it, but its last sample
+            self._truth_t, self._truth_f = t_ns[-1:], f_n[-1:]
+            return
         self._truth_t = np.concatenate((self._truth_t, t_ns))
         self._truth_f = np.concatenate((self._truth_f, f_n))
         self._resolve()
@@ -430,6 +434,27 @@ class Summarizer:
             self._truth_t, self._truth_f = self._truth_t[cut:], self._truth_f[cut:]
 
     # --- the summary -------------------------------------------------------------------
+
+    def _position_errors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The tip's normal and tangential errors at each constrained tick (none without
+        a surface), one tick at a time as the summary always computed them."""
+        coords, l1, l2 = self.coords, self.l1, self.l2
+        en, et = [], []
+        if coords is not None:
+            q1, q2, q1_d, q2_d = (c.values() for c in self._cons_q)
+            for i in range(q1.size):
+                q = np.array([q1[i], q2[i]])
+                qdes = np.array([q1_d[i], q2_d[i]])
+                dp = forward_kinematics(q, l1, l2) - forward_kinematics(qdes, l1, l2)
+                if coords.kind == "cylinder":
+                    r = forward_kinematics(q, l1, l2) - coords.c
+                    n = r / np.linalg.norm(r)
+                    tv = np.array([-n[1], n[0]])
+                else:
+                    n, tv = coords.n, coords.t
+                en.append(n @ dp)
+                et.append(tv @ dp)
+        return np.asarray(en, dtype=float), np.asarray(et, dtype=float)
 
     def _sample_delay(self) -> dict | None:
         if not self.delays:
@@ -491,7 +516,7 @@ class Summarizer:
             e = self._e.values()
             force_l2 = float(math.sqrt(np.sum(e**2) * T))
             force_rms = float(math.sqrt(np.mean(e**2)))
-            en, et = self._en.values(), self._et.values()
+            en, et = self._position_errors()
             n_rms = float(math.sqrt(np.mean(np.square(en)))) if en.size else None
             t_rms = float(math.sqrt(np.mean(np.square(et)))) if et.size else None
             if self._steady:

@@ -124,8 +124,8 @@ def test_what_the_summarizer_holds_does_not_grow_with_the_ticks_fed(kept):
         held[reps] = (s._truth_t.size, n_rise, len(s.delays), sum(a.size for a in s._steady),
                       max(sum(a.size for a in col) for col in s._track))
         assert s.n_ticks == reps * 3 * rows and len(s.cycles) == 3 * reps
-        # what grows is per constrained tick: its three errors, nothing of the messages
-        assert s._e.n == s._en.n == s._et.n == s.n_cons
+        # what grows is per constrained tick: its force error and joints, no message
+        assert s._e.n == s.n_cons and all(c.n == s.n_cons for c in s._cons_q)
         assert s._pend_t.size == 0  # every constrained tick met its truth as it came
     assert held[4] == held[1]
     assert held[1][0] < 50 and held[1][4] <= rows  # a few truth rows; one cycle's errors
