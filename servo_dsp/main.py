@@ -45,6 +45,10 @@ class Servo(Processor):
     def configure(self, peer: Peer) -> None:
         spec = self.spec
         self.torque_ring = peer.writer("motor.torque")
+        # the servo alone commands torque: it looks at the launcher at every beat (once a
+        # tick, and while it waits), so the launcher's death is a zero torque within a
+        # period, not when the kernel's death signal comes
+        peer.watch_launcher_exit()
         table_rows = peer.reader("clock.table_rows")
         if not wait_until(lambda: peer.aborted() or int(table_rows.read()[0]) > 0,
                           WAIT_S, bell=peer.bell):

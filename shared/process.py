@@ -35,8 +35,11 @@ _POLL_S = 0.005
 # poller that yields all the time soon loses its core to any runnable thread, even an
 # idle-class one, for a whole slice (about a millisecond), and misses the hand-off.
 _SHARE_S = 0.0003
-# A processor waiting for room in its telemetry mailbox beats this often.
+# A processor waiting for room in its telemetry mailbox beats this often; one that
+# watches the launcher's exit (the servo) far oftener: when the launcher dies its mailbox
+# fills, and the servo waits there, and must still see the death within a period.
 _ROOM_LOOK_S = 0.05
+_EXIT_LOOK_S = 0.001
 
 
 def peak_rss_mib() -> float:
@@ -217,6 +220,55 @@ def watch_launcher(launcher_pid: int, gone: Callable[[], None]) -> None:
         gone()
 
 
+# The kernel's flag on a task that has begun to exit (include/linux/sched.h), in the
+# flags field of /proc/PID/stat: set once the task acts on a kill, before its memory is
+# torn down. Before that, from the kill() itself, SIGKILL is in the pending set of every
+# thread of the process (the "signal" field), even while the launcher waits for a core
+# (its threads step aside to the idle class while a rig runs, rig/scheduling.py).
+_PF_EXITING = 0x4
+_SIGKILL_PENDING = 1 << (signal.SIGKILL - 1)
+
+
+def exiting_in_stat(stat: bytes) -> bool:
+    """Whether a /proc/PID/stat line says its process is killed, exiting or gone."""
+    if not stat:
+        return True
+    # the command name (field 2) may hold spaces and parentheses; after its last ")"
+    # come the state, ..., the flags (the 7th), ..., the pending signals (the 29th)
+    f = stat[stat.rindex(b")") + 2:].split(maxsplit=29)
+    return (f[0] in (b"Z", b"X") or bool(int(f[6]) & _PF_EXITING)
+            or bool(int(f[28]) & _SIGKILL_PENDING))
+
+
+class ExitWatch:
+    """Whether a process (the launcher) has been killed or has begun to exit, by one
+    read of its /proc/PID/stat, about 3 us. The death signal (watch_launcher) comes only
+    once the dying process has run its exit and the kernel has torn its memory down: up
+    to 100 ms or more when the launcher's threads wait for a core, past the servo's two
+    periods; the pending SIGKILL is there from the kill, so the servo looks at every
+    beat (a process that cannot be watched so, without /proc, is left to the signal)."""
+
+    def __init__(self, pid: int) -> None:
+        try:
+            self._fd: int | None = os.open(f"/proc/{pid}/stat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+
+    def exiting(self) -> bool:
+        if self._fd is None:
+            return False
+        try:
+            stat = os.pread(self._fd, 1024, 0)
+        except OSError:  # reaped: the file is gone with it
+            return True
+        return exiting_in_stat(stat)
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
 class Peer:
     """One process's view of the boards: the handles the ports' table gives it
     (shared/ports.py; `writer`, `reader`), its telemetry sink, and its part of the
@@ -225,6 +277,7 @@ class Peer:
     def __init__(self, spec: RunSpec, me: str) -> None:
         self.spec = spec
         self.me = me
+        self._launcher_exit: ExitWatch | None = None  # watch_launcher_exit
         # called, in order, when the launcher is gone (the servo's zero torque)
         self.on_orphan: list[Callable[[int], None]] = []
         # Ctrl-C and the like reach the launcher alone, which stops the processors through
@@ -240,7 +293,8 @@ class Peer:
                 return
             # the recorder is behind: wait for room, beating (waiting is not hanging)
             give_up = time.monotonic() + self._send_wait_s
-            while not box.send(item, wait_s=min(_ROOM_LOOK_S, self._send_wait_s)):
+            look = _ROOM_LOOK_S if self._launcher_exit is None else _EXIT_LOOK_S
+            while not box.send(item, wait_s=min(look, self._send_wait_s)):
                 if time.monotonic() > give_up:
                     raise TimeoutError(f"{me}: the recorder stopped reading telemetry")
                 self.beat()
@@ -309,9 +363,15 @@ class Peer:
         return start.get()
 
     def beat(self) -> None:
-        """One more heartbeat: the launcher's watchdog sees the counter advance."""
+        """One more heartbeat: the launcher's watchdog sees the counter advance. A beat
+        comes once a tick and every little while a process waits (for a peer, for room in
+        its mailbox), so it is also where a processor that watches the launcher's exit
+        looks at it (watch_launcher_exit): a servo stuck waiting on a rig whose launcher
+        is dying still sees it."""
         self.beats += 1
         self._hb.put(self.beats)
+        if self._launcher_exit is not None and self._launcher_exit.exiting():
+            self._launcher_gone()
 
     def keep_alive(self, t_ns: int) -> None:
         """Wall clock, called from a loop that runs faster than the servo: publish my
@@ -437,6 +497,11 @@ class Peer:
 
     def aborted(self) -> bool:
         return self._abort.get() != 0
+
+    def watch_launcher_exit(self) -> None:
+        """Look at the launcher itself at every beat (the servo) and act on its death as
+        soon as it begins to exit (ExitWatch), not when its death signal comes."""
+        self._launcher_exit = ExitWatch(self.spec.launcher_pid or os.getppid())
 
     def _launcher_gone(self) -> None:
         """The launcher died (killed, or its group was): nobody records, supervises or
