@@ -384,9 +384,17 @@ class Peer:
 
     def pacer(self, start_ns: int) -> Pacer:
         """My deadlines under the wall clock, from the handshake's start instant."""
-        abort = self._abort
+        abort, watch = self._abort, self._launcher_exit
+
+        def aborted() -> bool:
+            # the pacer asks at every nap (a millisecond at most): a servo asleep until its
+            # next tick sees its launcher's death too (watch_launcher_exit)
+            if watch is not None and watch.exiting():
+                self._launcher_gone()
+            return abort.get() != 0
+
         return Pacer(start_ns, int(round(self.spec.cfg["wall"]["spin_s"] * 1e9)),
-                     aborted=lambda: abort.get() != 0)
+                     aborted=aborted)
 
     def watermark(self, who: str) -> int:
         """who's watermark (one the table lets me read, or mine)."""
