@@ -29,7 +29,8 @@ from matplotlib.figure import Figure  # noqa: E402 - after the backend is chosen
 
 from host.trajectory import generate  # noqa: E402
 from rig.recorder import RunLogError, is_finished, read_run  # noqa: E402
-from rig.summary import concat, law_title, tracking_error_l2  # noqa: E402
+from rig.summary import concat, law_title, tracking_error_l2, xi_true  # noqa: E402
+from shared.arm import tip_positions  # noqa: E402
 from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
 
@@ -146,19 +147,6 @@ class RunData:
         steady = cons[self.t[cons] >= self.t[cons[0]] + SETTLE_S]
         ends = np.flatnonzero(np.diff(steady) != 1)
         return steady[: ends[0] + 1] if ends.size else steady
-
-
-def tip_positions(q1: np.ndarray, q2: np.ndarray, l1: float, l2: float) -> np.ndarray:
-    """shared.arm.tip_terms over arrays: tip (x, y) per row, m."""
-    return np.column_stack((l1 * np.cos(q1) + l2 * np.cos(q1 + q2),
-                            l1 * np.sin(q1) + l2 * np.sin(q1 + q2)))
-
-
-def xi_true(cfg: dict) -> float:
-    """The plant's tangential force coefficient (rig.summary's xi_true)."""
-    tool = cfg["plant"]["tool"]
-    return {0: tool["friction_coefficient"], 1: tool["grinding_coefficient_mode1"],
-            2: tool["grinding_coefficient_mode2"]}[tool["finishing_mode"]]
 
 
 # ---- loading -------------------------------------------------------------------------

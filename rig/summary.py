@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from rig.observed import ReboundCounter
-from shared.arm import forward_kinematics
+from shared.arm import forward_kinematics, tip_positions
 from shared.force_filter import FORCE_DSP, HOST, make_filter
 from shared.plugins import PluginError, load_class
 from shared.records import CONSTRAINED, CONTACT, FAULT_NAMES, LEAVE, TRANSITION
@@ -302,16 +302,10 @@ class Summarizer:
         """The tracking errors' L2 norms of the cycle that ended (tracking_error_l2)."""
         if not self.cycles:
             return
-        a = self.cfg["plant"]["arm"]
-
-        def tip(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-            return np.column_stack((a["l1"] * np.cos(q1) + a["l2"] * np.cos(q1 + q2),
-                                    a["l1"] * np.sin(q1) + a["l2"] * np.sin(q1 + q2)))
-
         q1, q2, q1_d, q2_d = (np.concatenate(col) for col in self._track)
-        e_tip = np.linalg.norm(tip(q1, q2) - tip(q1_d, q2_d), axis=1)
-        for out, e in zip(self.track_l2, (e_tip, q1 - q1_d, q2 - q2_d), strict=True):
-            out.append(math.sqrt(float(np.sum(e ** 2)) * self.T))
+        l2s = cycle_tracking_l2(self.cfg, q1, q2, q1_d, q2_d)
+        for out, v in zip(self.track_l2, l2s, strict=True):
+            out.append(v)
         for col in self._track:
             col.clear()
 
@@ -523,9 +517,6 @@ class Summarizer:
                 noise = band_rms(np.concatenate(self._steady), 1.0 / T, 30.0, 40.0)
 
         last = self.last
-        tool = cfg["plant"]["tool"]
-        xi_true = {0: tool["friction_coefficient"], 1: tool["grinding_coefficient_mode1"],
-                   2: tool["grinding_coefficient_mode2"]}[tool["finishing_mode"]]
         sim, wall = facts["sim_time_s"], facts["wall_time_s"]
         return {
             "experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
@@ -549,7 +540,7 @@ class Summarizer:
             "force_rise_time_s": rise, "force_overshoot_pct": overshoot,
             "force_error_l2": force_l2, "force_error_rms_N": force_rms,
             "normal_error_rms_m": n_rms, "tangential_error_rms_m": t_rms,
-            "xi_true": xi_true,
+            "xi_true": xi_true(cfg),
             "xi_hat_final": float(last["xi_hat"][-1]) if _reports(cfg, "xi_hat") else None,
             "beta_hat_final": ([float(last[f"beta{i}"][-1]) for i in (1, 2, 3)]
                                if _reports(cfg, "beta1") else None),
@@ -575,27 +566,35 @@ class Summarizer:
         }
 
 
+def cycle_tracking_l2(cfg: dict, q1: np.ndarray, q2: np.ndarray, q1_d: np.ndarray,
+                      q2_d: np.ndarray) -> tuple[float, float, float]:
+    """One cycle's L2 norms sqrt(sum e^2 T_s) of the tracking error (resolver reading
+    minus the servo's desired value, every tick): the tip's distance from its desired
+    place (m s^1/2) and each joint's error (rad s^1/2), the thesis's free-motion tables."""
+    a, T = cfg["plant"]["arm"], cfg["servo"]["period_s"]
+    e_tip = np.linalg.norm(tip_positions(q1, q2, a["l1"], a["l2"])
+                           - tip_positions(q1_d, q2_d, a["l1"], a["l2"]), axis=1)
+    return tuple(math.sqrt(float(np.sum(e ** 2)) * T)
+                 for e in (e_tip, q1 - q1_d, q2 - q2_d))
+
+
 def tracking_error_l2(cfg: dict, tick: dict) -> dict | None:
-    """Per task cycle, the L2 norm sqrt(sum e^2 T_s) of the tracking error (resolver
-    reading minus the servo's desired value, every tick of the cycle): the tip's distance
-    from its desired place (m s^1/2) and each joint's error (rad s^1/2), the figures of
-    the thesis's free-motion tables."""
+    """cycle_tracking_l2 of every task cycle of a run's ticks (the summary's
+    tracking_error_l2, from the ticks themselves: a report of a partial log)."""
     if not tick:
         return None
-    a, T = cfg["plant"]["arm"], cfg["servo"]["period_s"]
-    e1, e2 = tick["q1"] - tick["q1_d"], tick["q2"] - tick["q2_d"]
+    per = [cycle_tracking_l2(cfg, *(tick[f][tick["cycle"] == c]
+                                    for f in ("q1", "q2", "q1_d", "q2_d")))
+           for c in np.unique(tick["cycle"])]
+    return {key: [p[i] for p in per] for i, key in enumerate(("tip_m", "q1_rad", "q2_rad"))}
 
-    def tip(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-        return np.column_stack((a["l1"] * np.cos(q1) + a["l2"] * np.cos(q1 + q2),
-                                a["l1"] * np.sin(q1) + a["l2"] * np.sin(q1 + q2)))
 
-    ep = np.linalg.norm(tip(tick["q1"], tick["q2"]) - tip(tick["q1_d"], tick["q2_d"]), axis=1)
-    cycles = np.unique(tick["cycle"])
-
-    def per_cycle(e: np.ndarray) -> list[float]:
-        return [math.sqrt(float(np.sum(e[tick["cycle"] == c] ** 2)) * T) for c in cycles]
-
-    return {"tip_m": per_cycle(ep), "q1_rad": per_cycle(e1), "q2_rad": per_cycle(e2)}
+def xi_true(cfg: dict) -> float:
+    """The plant's tangential force coefficient in its finishing mode (0: plain surface
+    following, the friction coefficient)."""
+    tool = cfg["plant"]["tool"]
+    return {0: tool["friction_coefficient"], 1: tool["grinding_coefficient_mode1"],
+            2: tool["grinding_coefficient_mode2"]}[tool["finishing_mode"]]
 
 
 def law_title(cfg: dict) -> str:

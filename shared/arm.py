@@ -74,6 +74,12 @@ def tip_terms(q1: float, q2: float, l1: float, l2: float) -> tuple:
             l1 * math.sin(q1) + l2 * math.sin(q1 + q2))
 
 
+def tip_positions(q1: np.ndarray, q2: np.ndarray, l1: float, l2: float) -> np.ndarray:
+    """tip_terms over arrays: tip (x, y) per row, m."""
+    return np.column_stack((l1 * np.cos(q1) + l2 * np.cos(q1 + q2),
+                            l1 * np.sin(q1) + l2 * np.sin(q1 + q2)))
+
+
 @njit(cache=True)
 def friction_terms(qd1: float, qd2: float, arm: ArmParams) -> tuple:
     """Joint friction torques (viscous + smoothed Coulomb), opposing motion."""
