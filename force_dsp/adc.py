@@ -7,6 +7,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from shared.config import RigConfig
+
 
 @njit(cache=True)
 def _quantise(volts: np.ndarray, lsb: float, lo: int, hi: int, counts: np.ndarray,
@@ -34,9 +36,9 @@ class Adc:
         self.lo, self.hi = -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
 
     @classmethod
-    def from_config(cls, cfg: dict) -> Adc:
-        s = cfg["plant"]["sensor"]
-        return cls(s["adc_bits"], s["adc_range_v"])
+    def from_config(cls, cfg: RigConfig) -> Adc:
+        s = cfg.plant.sensor
+        return cls(s.adc_bits, s.adc_range_v)
 
     def convert(self, volts: np.ndarray) -> tuple[np.ndarray, bool]:
         """(counts, saturated): counts rounded to the nearest code, clipped to the range."""

@@ -20,6 +20,7 @@ from numba import njit
 
 from force_dsp.adc import Adc, _quantise
 from shared.analog import AnalogLines, _interpolate
+from shared.config import RigConfig
 from shared.force_filter import (
     FORCE_DSP,
     ForceSamples,
@@ -144,16 +145,16 @@ def _program(ring: np.ndarray, pos: np.ndarray, h: float, times: np.ndarray, adc
 class ForceDspCore:
     """Step function of the sensor DSP: process(samples) -> force records."""
 
-    def __init__(self, cfg: dict) -> None:
-        s, d = cfg["plant"]["sensor"], cfg["force_dsp"]
-        self.calibration = np.array(s["calibration"], dtype=float)
-        self.drift = np.array(s["drift_v_per_c"], dtype=float)  # from the calibration sheet
-        self.lsb = 2.0 * s["adc_range_v"] / 2 ** s["adc_bits"]
-        self.tip_offset = s["tip_offset_m"]
-        self.limit = d["safety_limit_N"]
+    def __init__(self, cfg: RigConfig) -> None:
+        s, d = cfg.plant.sensor, cfg.force_dsp
+        self.calibration = np.array(s.calibration, dtype=float)
+        self.drift = np.array(s.drift_v_per_c, dtype=float)  # from the calibration sheet
+        self.lsb = 2.0 * s.adc_range_v / 2 ** s.adc_bits
+        self.tip_offset = s.tip_offset_m
+        self.limit = d.safety_limit_N
         self.filter = make_filter(cfg, FORCE_DSP)  # None: every sample is a record
-        self.compute_ns = to_ns(d["compute_time_s"])
-        self.bias_samples = d["bias_samples"]
+        self.compute_ns = to_ns(d.compute_time_s)
+        self.bias_samples = d.bias_samples
         self._bias_acc: list[np.ndarray] = []
         self._bias_temp: list[float] = []
         self.bias_v: np.ndarray | None = None
@@ -262,17 +263,17 @@ def published(records: np.ndarray, t_ns: int) -> int:
     return n
 
 
-def sampling_clock(cfg: dict) -> tuple[float | int, int]:
+def sampling_clock(cfg: RigConfig) -> tuple[float | int, int]:
     """(period, phase) in ns of the force DSP's sampling: instant i is at
     phase + rint(i * period), i >= 0 (its own clock at rate_hz from phase_s, or in mode 1
     the servo ticks)."""
-    d = cfg["force_dsp"]
-    if d["sync_with_servo"]:
-        return to_ns(cfg["servo"]["period_s"]), 0
-    return 1e9 / d["rate_hz"], to_ns(d["phase_s"])
+    d = cfg.force_dsp
+    if d.sync_with_servo:
+        return to_ns(cfg.servo.period_s), 0
+    return 1e9 / d.rate_hz, to_ns(d.phase_s)
 
 
-def sample_indices(cfg: dict, t0_ns: int, t1_ns: int) -> tuple[int, int]:
+def sample_indices(cfg: RigConfig, t0_ns: int, t1_ns: int) -> tuple[int, int]:
     """[i0, i1): the indices of the sampling instants in [t0, t1)."""
     period, phase = sampling_clock(cfg)
     i0 = int(np.ceil((t0_ns - phase) / period - 1e-9))
@@ -280,7 +281,7 @@ def sample_indices(cfg: dict, t0_ns: int, t1_ns: int) -> tuple[int, int]:
     return max(i0, 0), max(i1, 0)
 
 
-def sample_times_ns(cfg: dict, t0_ns: int, t1_ns: int) -> np.ndarray:
+def sample_times_ns(cfg: RigConfig, t0_ns: int, t1_ns: int) -> np.ndarray:
     """The force DSP's sampling instants in [t0, t1) (sampling_clock)."""
     period, phase = sampling_clock(cfg)
     i = np.arange(*sample_indices(cfg, t0_ns, t1_ns))

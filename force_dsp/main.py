@@ -48,10 +48,10 @@ class ForceDsp(Processor):
         self.stage = ForceDspStage(cfg, spec.n_ticks, peer.sink,
                                    history_s=_WALL_HISTORY_S if peer.wall else 0.0)
         self.out = InjectedOutput(records, Injector(cfg, "force_dsp", peer.sink), "wrench",
-                                  2.0 * cfg["force_dsp"]["safety_limit_N"])
-        self.T = round(cfg["servo"]["period_s"] * 1e9)
+                                  2.0 * cfg.force_dsp.safety_limit_N)
+        self.T = round(cfg.servo.period_s * 1e9)
         if not peer.wall:
-            self.lines = BoardLines(self.lines_ring, cfg["plant"]["integration"]["step_s"])
+            self.lines = BoardLines(self.lines_ring, cfg.plant.integration.step_s)
             # nothing rewrites them while a tick samples them
             self.stage.sample_in_place(self.lines)
 

@@ -12,6 +12,7 @@ import numpy as np
 from force_dsp.adc import Adc
 from force_dsp.core import ForceDspCore, published, sample_indices, sample_times_ns, sampling_clock
 from shared.analog import AnalogLines, BoardLines
+from shared.config import RigConfig
 from shared.held import Held
 from shared.records import FORCE_RECORD, to_ns
 from shared.telemetry import FORCE_SAMPLES
@@ -28,7 +29,7 @@ class Schedule:
     items are computed when indexed (schedule[i], schedule.size), not an array as long
     as the run."""
 
-    def __init__(self, cfg: dict, end_ns: int) -> None:
+    def __init__(self, cfg: RigConfig, end_ns: int) -> None:
         self.period, self.phase = sampling_clock(cfg)
         self.first, last = sample_indices(cfg, 0, end_ns)
         self.size = max(0, last - self.first)
@@ -44,14 +45,14 @@ class Schedule:
 
 
 class ForceDspStage:
-    def __init__(self, cfg: dict, n_ticks: int, sink: Sink, history_s: float = 0.0) -> None:
+    def __init__(self, cfg: RigConfig, n_ticks: int, sink: Sink, history_s: float = 0.0) -> None:
         self.core = ForceDspCore(cfg)
         self.adc = Adc.from_config(cfg)
-        h = cfg["plant"]["integration"]["step_s"]
-        self.T = to_ns(cfg["servo"]["period_s"])
+        h = cfg.plant.integration.step_s
+        self.T = to_ns(cfg.servo.period_s)
         # the lines the DSP can still sample: two servo periods under the lock-step clocks,
         # history_s under the wall clock, where the plant may run ahead of a late DSP
-        keep = max(4, int(round(max(2 * cfg["servo"]["period_s"], history_s) / h)) + 2)
+        keep = max(4, int(round(max(2 * cfg.servo.period_s, history_s) / h)) + 2)
         self.lines = AnalogLines(h, keep)
         self.cfg, self.n_ticks = cfg, n_ticks
         # the lock-step clocks' sampling instants, a window of _WINDOW ticks at a time (the

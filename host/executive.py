@@ -29,7 +29,7 @@ class Executive:
         self.estop_line = peer.writer("servo.estop")
         self.estop_request = peer.reader("clock.estop_request")
         self.silent_line = peer.writer("clock.silent_dsp")
-        self.limit_s = peer.spec.cfg["run"]["dsp_watchdog_s"]
+        self.limit_s = peer.spec.cfg.run.dsp_watchdog_s
         self._hb = {p: peer.reader(f"clock.hb_{p}") for p in WATCHED}
         self._pid = {p: peer.reader(f"clock.pid_{p}") for p in WATCHED}
         self.judge = SilenceJudge(self.limit_s)

@@ -12,6 +12,7 @@ import copy
 import numpy as np
 from numba import njit
 
+from shared.config import RigConfig
 from shared.force_filter import HOST, ForceSamples, check_output, index_increases, make_filter
 from shared.records import FORCE_FIELD, FORCE_RECORD, to_ns
 
@@ -21,10 +22,10 @@ _samples = ForceSamples._make  # ForceSamples(...), a little faster per poll
 class ForwarderCore:
     """Step function: forward(records) -> force-field writes (one per poll that found data)."""
 
-    def __init__(self, cfg: dict) -> None:
-        h = cfg["host"]
-        self.poll_ns = to_ns(h["poll_period_s"])
-        self.forward_ns = to_ns(h["forward_time_s"])
+    def __init__(self, cfg: RigConfig) -> None:
+        h = cfg.host
+        self.poll_ns = to_ns(h.poll_period_s)
+        self.forward_ns = to_ns(h.forward_time_s)
         self.filter = make_filter(cfg, HOST)  # None: the records' forces as they are
         self.seq = 0
         self._pend = np.zeros(1, np.uint32)  # flags of records after the last write

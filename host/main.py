@@ -56,7 +56,7 @@ class Host(Processor):
         self.records = RingReader(peer.reader("force.records"))
         self.executive = Executive(peer)
         self.out = _Field(peer.writer("servo.field"), Injector(spec.cfg, "host", peer.sink),
-                          self.executive, 2.0 * spec.cfg["force_dsp"]["safety_limit_N"])
+                          self.executive, 2.0 * spec.cfg.force_dsp.safety_limit_N)
         self.T = self.stage.T
 
     def started(self, start_ns: int) -> None:

@@ -10,6 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from host.forwarding import ForwarderCore, landed
+from shared.config import RigConfig
 from shared.held import Held
 from shared.records import FORCE_FIELD, to_ns
 from shared.telemetry import FORCE_FIELD as FIELD_CH
@@ -18,9 +19,9 @@ Sink = Callable[[str, int, dict], None]
 
 
 class HostStage:
-    def __init__(self, cfg: dict, sink: Sink) -> None:
+    def __init__(self, cfg: RigConfig, sink: Sink) -> None:
         self.core = ForwarderCore(cfg)
-        self.T = to_ns(cfg["servo"]["period_s"])
+        self.T = to_ns(cfg.servo.period_s)
         self.held = Held(FORCE_FIELD, landed)  # field writes landing after t_k+1
         self.sink = sink
 

@@ -27,6 +27,7 @@ import numpy as np
 from shared.arm import (
     inverse_kinematics,
 )
+from shared.config import RigConfig
 from shared.records import APPROACH, CONTACT, FREE, LEAVE, RETURN
 from shared.surface import SurfaceCoords
 
@@ -113,11 +114,11 @@ class _Builder:
     """Accumulates segments sampled at the servo period, each starting where the last
     ended (the sample times are global so segments join without a gap)."""
 
-    def __init__(self, cfg: dict) -> None:
-        a = cfg["plant"]["arm"]
-        self.l1, self.l2 = a["l1"], a["l2"]
-        self.period = cfg["servo"]["period_s"]
-        self.elbow = cfg["task"]["elbow"]
+    def __init__(self, cfg: RigConfig) -> None:
+        a = cfg.plant.arm
+        self.l1, self.l2 = a.l1, a.l2
+        self.period = cfg.servo.period_s
+        self.elbow = cfg.task.elbow
         self.keys = _path_keys(cfg)
         self.rows: list[tuple] = []
         self.surf_rows: list[np.ndarray] = []
@@ -196,29 +197,29 @@ class _Builder:
                           cycles)
 
 
-def _contact_task(cfg: dict) -> Trajectory:
+def _contact_task(cfg: RigConfig) -> Trajectory:
     """C -> D (joint) -> A (approach, tangent) -> B (along the surface) -> E (leave) -> C."""
-    task = cfg["task"]
+    task = cfg.task
     b = _Builder(cfg)
     sc = SurfaceCoords(cfg)
     cyl = sc.kind == "cylinder"
-    g = task["cylinder"] if cyl else task["wall"]
-    speed = task["speed"]
-    v_c = g["speed_low_mps"] if speed == "low" else g["speed_high_mps"]
-    scale = 1.0 if speed == "low" else g["high_speed_time_scale"]
-    T_cd, T_da, T_ab, T_be, T_ec = (b.whole(x * scale) for x in g["segment_times_s"])
-    if g["reverse"]:
+    g = task.cylinder if cyl else task.wall
+    speed = task.speed
+    v_c = g.speed_low_mps if speed == "low" else g.speed_high_mps
+    scale = 1.0 if speed == "low" else g.high_speed_time_scale
+    T_cd, T_da, T_ab, T_be, T_ec = (b.whole(x * scale) for x in g.segment_times_s)
+    if g.reverse:
         # A -> B toward -s (wall: -y; cylinder: clockwise, i.e. +y past the point facing
         # the base). Which way the tip travels decides the sign of the tangential force's
         # inertial coupling into the normal, hence the hybrid law's stability
         # (docs/control.md, "Travel direction").
         v_c = -v_c
     length = v_c * T_ab
-    s_a = g["contact_centre_m"] - length / 2 + (math.pi * sc.R if cyl else 0.0)
+    s_a = g.contact_centre_m - length / 2 + (math.pi * sc.R if cyl else 0.0)
     s_b = s_a + length
     s_d, s_e = s_a - v_c * T_da / 2, s_b + v_c * T_be / 2
-    u_off = g["standoff_m"]
-    f_d = task["force_N"]
+    u_off = g.standoff_m
+    f_d = task.force_N
 
     def seg(T: float, s0: float, v0: float, s1: float, v1: float, u0: float, u1: float,
             phase: int, force: float) -> None:
@@ -244,18 +245,18 @@ def _contact_task(cfg: dict) -> Trajectory:
     # On A-B the plan presses the believed surface by preload_depth_m (reached over
     # preload_s): at zeta = 0 the position loop then makes real contact, so the transition
     # logic sees an impact; the tangential motion stays at v_c throughout.
-    depth, T_pre = g["preload_depth_m"], b.whole(min(g["preload_s"] * scale, T_ab / 2))
+    depth, T_pre = g.preload_depth_m, b.whole(min(g.preload_s * scale, T_ab / 2))
     s_pre = s_a + v_c * T_pre
     seg(T_pre, s_a, v_c, s_pre, v_c, 0.0, -depth, CONTACT, f_d)
     seg(T_ab - T_pre, s_pre, v_c, s_b, v_c, -depth, -depth, CONTACT, f_d)
     seg(T_be, s_b, v_c, s_e, 0.0, -depth, u_off, LEAVE, 0.0)
     b.joint(ik(s_e, u_off), q_c, T_ec, RETURN)
-    return b.build(task["cycles"])
+    return b.build(task.cycles)
 
 
-def _path_keys(cfg: dict) -> str:
+def _path_keys(cfg: RigConfig) -> str:
     """The keys that place this task's path, so a refusal says what to change."""
-    kind, surface = cfg["task"]["kind"], cfg["plant"]["contact"]["surface"]
+    kind, surface = cfg.task.kind, cfg.plant.contact.surface
     if kind == "free-motion-2":
         return "task.free2.center_m and radius_m"
     if surface == "cylinder":
@@ -263,33 +264,33 @@ def _path_keys(cfg: dict) -> str:
     return "plant.wall.d_believed_m and alpha_rad, task.wall.*"
 
 
-def _home(cfg: dict, b: _Builder) -> np.ndarray:
-    home = cfg["task"]["home_m"]
+def _home(cfg: RigConfig, b: _Builder) -> np.ndarray:
+    home = cfg.task.home_m
     try:
         return inverse_kinematics(np.array(home), b.l1, b.l2, b.elbow)
     except ValueError as e:
         raise TrajectoryError(f"task.home_m: {e} ({b.reach()})") from None
 
 
-def _free_motion_1(cfg: dict) -> Trajectory:
+def _free_motion_1(cfg: RigConfig) -> Trajectory:
     """Both joints from home to the target in 1 s, hold 1 s, back in 1 s."""
-    f = cfg["task"]["free1"]
+    f = cfg.task.free1
     b = _Builder(cfg)
-    q0, q1 = np.array(f["home_rad"]), np.array(f["target_rad"])
-    b.joint(q0, q1, f["move_s"], FREE)
-    b.joint(q1, q1, f["hold_s"], FREE)
-    b.joint(q1, q0, f["move_s"], FREE)
-    return b.build(cfg["task"]["cycles"])
+    q0, q1 = np.array(f.home_rad), np.array(f.target_rad)
+    b.joint(q0, q1, f.move_s, FREE)
+    b.joint(q1, q1, f.hold_s, FREE)
+    b.joint(q1, q0, f.move_s, FREE)
+    return b.build(cfg.task.cycles)
 
 
-def _free_motion_2(cfg: dict) -> Trajectory:
+def _free_motion_2(cfg: RigConfig) -> Trajectory:
     """A circle in Cartesian space, its angle a rest-to-rest quintic (speed rises and falls)."""
-    f = cfg["task"]["free2"]
+    f = cfg.task.free2
     b = _Builder(cfg)
-    T = b.whole(f["period_s"])
+    T = b.whole(f.period_s)
     tau = b._times(T)
     th, thd, thdd = (x[:, 0] for x in quintic(tau, T, 0.0, 0.0, 0.0, 2 * math.pi, 0.0, 0.0))
-    c, R = np.array(f["center_m"]), f["radius_m"]
+    c, R = np.array(f.center_m), f.radius_m
     er = np.column_stack((np.cos(th), np.sin(th)))
     et = np.column_stack((-np.sin(th), np.cos(th)))
     p = c + R * er
@@ -297,12 +298,12 @@ def _free_motion_2(cfg: dict) -> Trajectory:
     a = (R * thdd)[:, None] * et - (R * thd**2)[:, None] * er
     b.surf_rows.append(np.zeros((tau.size, 6)))
     b.cartesian(p, v, a, FREE, 0.0, T)
-    return b.build(cfg["task"]["cycles"])
+    return b.build(cfg.task.cycles)
 
 
-def generate(cfg: dict) -> Trajectory:
+def generate(cfg: RigConfig) -> Trajectory:
     """The run's trajectory table, checked against the arm's limits."""
-    kind = cfg["task"]["kind"]
+    kind = cfg.task.kind
     if kind == "free-motion-1":
         traj = _free_motion_1(cfg)
     elif kind == "free-motion-2":
@@ -313,15 +314,15 @@ def generate(cfg: dict) -> Trajectory:
     return traj
 
 
-def check(cfg: dict, traj: Trajectory) -> None:
+def check(cfg: RigConfig, traj: Trajectory) -> None:
     """Refuse a table the arm cannot follow: not finite, past the joint limit switches,
     singular, too fast or torque-infeasible (its one cycle: every cycle repeats it, so
     the first failure is in the first)."""
-    a, m = cfg["plant"]["arm"], cfg["plant"]["motor"]
-    p1, p2, p3 = a["p1"], a["p2"], a["p3"]
-    limit = np.array(m["torque_limit"]) * cfg["task"]["torque_margin"]
-    qd_max = 2 * math.pi * m["speed_limit_rev_s"]
-    min_sin = cfg["task"]["min_sin_q2"]
+    a, m = cfg.plant.arm, cfg.plant.motor
+    p1, p2, p3 = a.p1, a.p2, a.p3
+    limit = np.array(m.torque_limit) * cfg.task.torque_margin
+    qd_max = 2 * math.pi * m.speed_limit_rev_s
+    min_sin = cfg.task.min_sin_q2
     q, qd, qdd = traj.q, traj.qd, traj.qdd
     times = np.arange(traj.rows) * traj.period
     bad = np.flatnonzero(~(np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(qd), axis=1)
@@ -329,7 +330,7 @@ def check(cfg: dict, traj: Trajectory) -> None:
     if bad.size:  # NaN fails every comparison below: it must be caught first
         raise TrajectoryError(f"trajectory is not finite at t = {times[bad[0]]:.3f} s "
                               "(the plan's keys give it no solution there)")
-    switches = np.array(cfg["servo"]["joint_limits_rad"])
+    switches = np.array(cfg.servo.joint_limits_rad)
     past = np.flatnonzero(np.any((q < switches[:, 0]) | (q > switches[:, 1]), axis=1))
     if past.size:  # the servo's limit switches would stop the arm on its own plan
         k = past[0]
@@ -338,7 +339,7 @@ def check(cfg: dict, traj: Trajectory) -> None:
             f"trajectory passes joint {j + 1}'s limit switch: q{j + 1} = {q[k, j]:.4f} rad at "
             f"t = {times[k]:.3f} s, outside servo.joint_limits_rad[{j}] = "
             f"[{switches[j, 0]:g}, {switches[j, 1]:g}]")
-    cart = (traj.phase != FREE) | (cfg["task"]["kind"] == "free-motion-2")
+    cart = (traj.phase != FREE) | (cfg.task.kind == "free-motion-2")
     near = np.flatnonzero(cart & (np.abs(np.sin(q[:, 1])) < min_sin))
     if near.size:
         k = near[0]
@@ -352,18 +353,18 @@ def check(cfg: dict, traj: Trajectory) -> None:
         raise TrajectoryError(f"trajectory exceeds the joint speed limit at joint {j + 1}: "
                               f"{abs(qd[k, j]):.1f} rad/s at t = {times[k]:.3f} s, over "
                               f"{qd_max:.1f} rad/s (plant.motor.speed_limit_rev_s = "
-                              f"{m['speed_limit_rev_s']:g} rev/s)")
+                              f"{m.speed_limit_rev_s:g} rev/s)")
     c2, s2 = np.cos(q[:, 1]), np.sin(q[:, 1])
     h = p3 * s2
     tau = np.column_stack((
         (p1 + 2 * p3 * c2) * qdd[:, 0] + (p2 + p3 * c2) * qdd[:, 1]
         - h * qd[:, 1] * qd[:, 0] - h * (qd[:, 0] + qd[:, 1]) * qd[:, 1],
         (p2 + p3 * c2) * qdd[:, 0] + p2 * qdd[:, 1] + h * qd[:, 0] ** 2))
-    if cfg["plant"]["contact"]["surface"] != "none" and np.any(traj.contact_force > 0):
+    if cfg.plant.contact.surface != "none" and np.any(traj.contact_force > 0):
         sc = SurfaceCoords(cfg)
         n = (np.tile(sc.n, (traj.rows, 1)) if sc.kind != "cylinder"
              else (traj.p - sc.c) / np.linalg.norm(traj.p - sc.c, axis=1)[:, None])
-        J = _jacobians(q, a["l1"], a["l2"])
+        J = _jacobians(q, a.l1, a.l2)
         tau = tau - np.einsum("nji,nj->ni", J, n) * traj.contact_force[:, None]
     over = np.abs(tau) > limit
     rows = np.flatnonzero(np.any(over, axis=1))
@@ -373,8 +374,8 @@ def check(cfg: dict, traj: Trajectory) -> None:
         raise TrajectoryError(
             f"trajectory needs {abs(tau[k, j]):.1f} N m at joint {j + 1} at t = {times[k]:.3f} s, "
             f"over its limit of {limit[j]:.1f} N m (task.torque_margin "
-            f"{cfg['task']['torque_margin']:g} x plant.motor.torque_limit[{j}] "
-            f"{m['torque_limit'][j]:g} N m)")
+            f"{cfg.task.torque_margin:g} x plant.motor.torque_limit[{j}] "
+            f"{m.torque_limit[j]:g} N m)")
 
 
 def _radial(p: np.ndarray, c: np.ndarray) -> np.ndarray:

@@ -8,6 +8,8 @@ import math
 import numpy as np
 from numba import njit
 
+from shared.config import RigConfig
+
 
 @njit(cache=True, inline="always")
 def burr_offset(arc: float, positions: np.ndarray, heights: np.ndarray, width: float) -> float:
@@ -22,11 +24,11 @@ def burr_offset(arc: float, positions: np.ndarray, heights: np.ndarray, width: f
     return h
 
 
-def burrs(cfg: dict, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
+def burrs(cfg: RigConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, float]:
     """Seeded burr positions (arc coordinate, centred on the task's contact zone) and heights."""
-    sf = cfg["plant"]["surface_finish"]
-    span, spacing = sf["burr_span_m"], sf["burr_spacing_m"]
-    count = int(round(span / spacing)) if sf["burr_height_m"] > 0 else 0
+    sf = cfg.plant.surface_finish
+    span, spacing = sf.burr_span_m, sf.burr_spacing_m
+    count = int(round(span / spacing)) if sf.burr_height_m > 0 else 0
     positions = np.sort(rng.uniform(-span / 2, span / 2, count))
-    heights = sf["burr_height_m"] * rng.uniform(0.5, 1.0, count)
-    return positions, heights, sf["burr_width_m"]
+    heights = sf.burr_height_m * rng.uniform(0.5, 1.0, count)
+    return positions, heights, sf.burr_width_m

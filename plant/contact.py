@@ -16,6 +16,7 @@ import numpy as np
 from numba import njit
 
 from plant.burrs import burr_offset
+from shared.config import RigConfig
 from shared.surface import Surface, surface_frame
 
 
@@ -33,26 +34,26 @@ class ContactParams(NamedTuple):
     tangential_limit: float  # largest |f_t| the tool can produce (its stall force), N
 
 
-def tangential_ratio(cfg: dict) -> float:
+def tangential_ratio(cfg: RigConfig) -> float:
     """f_t / f_n along travel, from the tool's finishing mode (docs/model.md sign conventions)."""
-    tool = cfg["plant"]["tool"]
-    mode = tool["finishing_mode"]
+    tool = cfg.plant.tool
+    mode = tool.finishing_mode
     if mode == 1:
-        return tool["grinding_coefficient_mode1"]
+        return tool.grinding_coefficient_mode1
     if mode == 2:
-        return -tool["grinding_coefficient_mode2"]
-    return -tool["friction_coefficient"]
+        return -tool.grinding_coefficient_mode2
+    return -tool.friction_coefficient
 
 
-def contact_params(cfg: dict, tangential: float | None = None) -> ContactParams:
+def contact_params(cfg: RigConfig, tangential: float | None = None) -> ContactParams:
     """Build the contact law from a validated config (tangential overrides the tool's)."""
-    c, tool = cfg["plant"]["contact"], cfg["plant"]["tool"]
-    runout = tool["bearing_runout_m"] if tool["running"] else 0.0
+    c, tool = cfg.plant.contact, cfg.plant.tool
+    runout = tool.bearing_runout_m if tool.running else 0.0
     return ContactParams(
-        c["stiffness"], c["exponent"], c["damping_s_per_m"], c["slip_smoothing_m_s"],
+        c.stiffness, c.exponent, c.damping_s_per_m, c.slip_smoothing_m_s,
         tangential_ratio(cfg) if tangential is None else tangential,
-        runout, 2.0 * math.pi * tool["bearing_freq_hz"],
-        tool["stall_force_N"] if tool["finishing_mode"] in (1, 2) and tangential is None
+        runout, 2.0 * math.pi * tool.bearing_freq_hz,
+        tool.stall_force_N if tool.finishing_mode in (1, 2) and tangential is None
         else math.inf,
     )
 

@@ -15,6 +15,7 @@ from plant.mount import Mount, mount_params
 from plant.resolver import Resolver
 from plant.sensor import AnalogFrontEnd, SensorParams, front_end_chunk
 from shared.arm import ArmParams, arm_params, saturate
+from shared.config import RigConfig
 from shared.records import ANALOG, TRUTH
 from shared.surface import Surface, true_surface
 
@@ -89,7 +90,7 @@ class Plant:
 
     tangential overrides the tool's f_t / f_n ratio (the impact study's wall friction)."""
 
-    def __init__(self, cfg: dict, seed: int, q0: np.ndarray, qd0: np.ndarray | None = None,
+    def __init__(self, cfg: RigConfig, seed: int, q0: np.ndarray, qd0: np.ndarray | None = None,
                  tangential: float | None = None) -> None:
         self.arm: ArmParams = arm_params(cfg)
         self.contact = contact_params(cfg, tangential)
@@ -97,14 +98,14 @@ class Plant:
         self.mount = mount_params(cfg)
         rng = np.random.default_rng([int(seed), 0xB0B])
         self.burr_pos, self.burr_h, self.burr_w = burrs(cfg, rng)
-        self.h: float = cfg["plant"]["integration"]["step_s"]
+        self.h: float = cfg.plant.integration.step_s
         qd0 = np.zeros(2) if qd0 is None else qd0
         # (q1, q2, qd1, qd2, s, sd): the joints, then the tool's mount deflection (at rest)
         self.state = np.array([q0[0], q0[1], qd0[0], qd0[1], 0.0, 0.0], dtype=float)
         self.steps = 0
         self.front_end = AnalogFrontEnd(cfg, seed)
-        self.monitor = ContactMonitor(cfg["plant"]["contact"]["loss_gap_m"])
-        self.resolver = Resolver(cfg["plant"]["resolver"]["counts_per_rev"])
+        self.monitor = ContactMonitor(cfg.plant.contact.loss_gap_m)
+        self.resolver = Resolver(cfg.plant.resolver.counts_per_rev)
         self.saturated_steps = 0
         # The signals exist from t = 0: the sensor can be sampled at the initial instant.
         first = self.record()

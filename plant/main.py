@@ -34,9 +34,9 @@ class Plant(Processor):
         cfg = self.spec.cfg
         self.stage = PlantStage(cfg, self.spec.q0, self.spec.qd0, peer.sink)
         self.out = _Lines(peer, Injector(cfg, "plant", peer.sink),
-                          2.0 * cfg["plant"]["sensor"]["adc_range_v"])
+                          2.0 * cfg.plant.sensor.adc_range_v)
         self.torque_ring = peer.reader("motor.torque")
-        self.T = to_ns(cfg["servo"]["period_s"])
+        self.T = to_ns(cfg.servo.period_s)
         # two buffers for the torque command: the stage keeps the previous tick's (it
         # acts until dt after t_k), the next command is copied into the other
         self._cmds = [np.zeros(1, TORQUE) for _ in range(2)]
@@ -71,8 +71,8 @@ class Plant(Processor):
 
     def wall_start(self, peer: Peer, start_ns: int) -> None:
         cfg = self.spec.cfg
-        self.h = to_ns(cfg["plant"]["integration"]["step_s"])
-        self.chunk_steps = max(1, to_ns(cfg["wall"]["plant_chunk_s"]) // self.h)
+        self.h = to_ns(cfg.plant.integration.step_s)
+        self.chunk_steps = max(1, to_ns(cfg.wall.plant_chunk_s) // self.h)
         self.end = self.spec.n_ticks * self.T
         self.tau = np.zeros(2)
         self.t = 0

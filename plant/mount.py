@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from shared.config import RigConfig
+
 
 class Mount(NamedTuple):
     """The tool's mass beyond the mount's compliance (kg), the mount's stiffness (N/m) and
@@ -26,7 +28,7 @@ class Mount(NamedTuple):
     damping: float
 
 
-def mount_params(cfg: dict) -> Mount:
+def mount_params(cfg: RigConfig) -> Mount:
     """Build the mount from a validated config."""
-    t = cfg["plant"]["tool"]
-    return Mount(t["mount_mass_kg"], t["mount_stiffness_N_m"], t["mount_damping_N_s_m"])
+    t = cfg.plant.tool
+    return Mount(t.mount_mass_kg, t.mount_stiffness_N_m, t.mount_damping_N_s_m)

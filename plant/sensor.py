@@ -22,6 +22,7 @@ from numba import njit
 from plant.dynamics import FX, FY, Q1, Q2, T
 from plant.noise import gaussian_pair
 from shared.analog import AnalogLines, append_rows
+from shared.config import RigConfig
 from shared.records import ANALOG
 
 N_GAUGES = 6
@@ -46,16 +47,16 @@ class SensorParams(NamedTuple):
     step: float
 
 
-def sensor_params(cfg: dict, seed: int) -> SensorParams:
+def sensor_params(cfg: RigConfig, seed: int) -> SensorParams:
     """Build the front end's constants from a validated config."""
-    s, tool = cfg["plant"]["sensor"], cfg["plant"]["tool"]
-    on = tool["running"]
+    s, tool = cfg.plant.sensor, cfg.plant.tool
+    on = tool.running
     return SensorParams(
-        s["tip_offset_m"], s["tool_weight_N"], s["tool_com_m"],
-        tool["unbalance_N"] if on else 0.0, tool["unbalance_2x_N"] if on else 0.0,
-        2.0 * math.pi * tool["speed_rpm"] / 60.0, s["noise_v"],
-        s["ambient_c"], s["warmup_rise_c"], s["warmup_time_constant_s"],
-        int(seed), cfg["plant"]["integration"]["step_s"],
+        s.tip_offset_m, s.tool_weight_N, s.tool_com_m,
+        tool.unbalance_N if on else 0.0, tool.unbalance_2x_N if on else 0.0,
+        2.0 * math.pi * tool.speed_rpm / 60.0, s.noise_v,
+        s.ambient_c, s.warmup_rise_c, s.warmup_time_constant_s,
+        int(seed), cfg.plant.integration.step_s,
     )
 
 
@@ -154,19 +155,19 @@ class AnalogFrontEnd:
     """The six bridge signals as continuous voltages the force DSP can sample at any time
     within the recent span the plant has integrated (the last two servo periods)."""
 
-    def __init__(self, cfg: dict, seed: int) -> None:
-        s = cfg["plant"]["sensor"]
+    def __init__(self, cfg: RigConfig, seed: int) -> None:
+        s = cfg.plant.sensor
         self.params = sensor_params(cfg, seed)
-        self.calibration = np.array(s["calibration"], dtype=float)
+        self.calibration = np.array(s.calibration, dtype=float)
         self.gauge_of_wrench = np.linalg.inv(self.calibration)
-        self.bias = np.array(s["bias_v"], dtype=float)
-        self.drift = np.array(s["drift_v_per_c"], dtype=float)
-        self.lp = butterworth2(s["analog_cutoff_hz"], 1.0 / self.params.step)
+        self.bias = np.array(s.bias_v, dtype=float)
+        self.drift = np.array(s.drift_v_per_c, dtype=float)
+        self.lp = butterworth2(s.analog_cutoff_hz, 1.0 / self.params.step)
         self._state = np.zeros((N_GAUGES, 2))
         self._primed = False
         # The recent past of the analog lines (bridges + temperature), one row per plant
         # step: the DSP can sample anywhere in the last two servo periods.
-        keep = max(4, int(round(2 * cfg["servo"]["period_s"] / self.params.step)) + 2)
+        keep = max(4, int(round(2 * cfg.servo.period_s / self.params.step)) + 2)
         self.lines = AnalogLines(self.params.step, keep)
         self.last_lines = np.empty(0, ANALOG)  # the analog-line records of the last chunk
 

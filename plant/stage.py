@@ -11,6 +11,7 @@ import numpy as np
 
 from plant.core import Plant
 from plant.resolver import reading
+from shared.config import RigConfig
 from shared.records import RESOLVER, to_ns
 from shared.telemetry import PLANT_EVENTS, PLANT_TRUTH
 
@@ -18,15 +19,15 @@ Sink = Callable[[str, int, dict], None]
 
 
 class PlantStage:
-    def __init__(self, cfg: dict, q0: np.ndarray, qd0: np.ndarray, sink: Sink) -> None:
-        self.plant = Plant(cfg, cfg["run"]["seed"], q0, qd0)
+    def __init__(self, cfg: RigConfig, q0: np.ndarray, qd0: np.ndarray, sink: Sink) -> None:
+        self.plant = Plant(cfg, cfg.run.seed, q0, qd0)
         self.sink = sink
-        T = to_ns(cfg["servo"]["period_s"])
-        dt = to_ns(cfg["servo"]["compute_time_s"])
+        T = to_ns(cfg.servo.period_s)
+        dt = to_ns(cfg.servo.compute_time_s)
         h = to_ns(self.plant.h)
         self.steps, self.before = T // h, dt // h
         self.tick_ns = self.steps * h
-        self.vel_lsb = cfg["servo"]["velocity_lsb_rad_s"]
+        self.vel_lsb = cfg.servo.velocity_lsb_rad_s
         self.tau_prev = np.zeros(2)
         self._touch = self._loss = 0
 

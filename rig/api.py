@@ -17,7 +17,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from rig.faults import RigFaultError
-from shared.config import CONFIG_DIR, ConfigError, load_config
+from shared.config import CONFIG_DIR, ConfigError, RigConfig, layer
+from shared.config import run_config as layered_run_config
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -83,24 +84,19 @@ def _overrides(set: Mapping[str, Any] | Iterable[str] | None) -> list[str]:  # n
 
 def run_config(experiment: str | None = None, mode: int | None = None,
                config: Sequence[str | Path] = (), set: Any = None,  # noqa: A002
-               inject: Sequence[str] = (), **flags: Any) -> dict:
-    """The layered config of a run: defaults < experiment < mode < config files < the
-    flags (control, zeta, speed, force, force_rate, cycles, seed, clock) < set."""
+               inject: Sequence[str] = (), **flags: Any) -> RigConfig:
+    """The layered config of a run (shared.config.run_config): defaults < experiment <
+    mode < config files < the flags (control, zeta, speed, force, force_rate, cycles,
+    seed, clock) < set."""
     from shared.inject import InjectError, parse_injection
 
-    files: list[Path] = []
-    if experiment is not None:
-        # by name only: "../rig" must not reach a file outside config/experiments
-        if experiment not in experiments():
-            raise UsageError(f"rig run: unknown experiment {experiment!r}; valid: "
-                             f"{', '.join(experiments())}")
-        files.append(CONFIG_DIR / "experiments" / f"{experiment}.toml")
-    if mode is not None:
-        if mode not in mode_numbers():
-            raise UsageError(f"rig run: unknown mode {mode}; valid: "
-                             + ", ".join(map(str, mode_numbers())))
-        files.append(CONFIG_DIR / "modes" / f"mode{mode}.toml")
-    files.extend(Path(f) for f in config)
+    # by name only: "../rig" must not reach a file outside config/experiments
+    if experiment is not None and experiment not in experiments():
+        raise UsageError(f"rig run: unknown experiment {experiment!r}; valid: "
+                         f"{', '.join(experiments())}")
+    if mode is not None and mode not in mode_numbers():
+        raise UsageError(f"rig run: unknown mode {mode}; valid: "
+                         + ", ".join(map(str, mode_numbers())))
     given = []
     for attr, key, quoted in FLAG_KEYS:
         v = flags.pop(attr, None)
@@ -109,17 +105,20 @@ def run_config(experiment: str | None = None, mode: int | None = None,
             given.append((flag, f'{key}="{v}"' if quoted else f"{key}={v!r}"))
     if flags:
         raise TypeError(f"run_config() got unexpected arguments: {', '.join(flags)}")
-    cfg = load_config(files, _overrides(set), given)
+    cfg = layered_run_config(experiment, mode, [Path(f) for f in config], given,
+                             _overrides(set))
     for text in inject:
         try:
             parse_injection(text)
         except InjectError as e:
             raise UsageError(f"rig run: {e}") from None
-        cfg["inject"]["events"].append(text)
+    if inject:
+        cfg = layer(cfg, values={"inject.events": [*cfg.inject.events, *inject]},
+                    where="--inject: ")
     return cfg
 
 
-def checked_plan(cfg: dict, who: str) -> float:
+def checked_plan(cfg: RigConfig, who: str) -> float:
     """Refuse a config whose schedule or trajectory cannot run, before any output folder
     or process exists; returns the run's length in simulated seconds."""
     from host.trajectory import TrajectoryError, generate
@@ -142,22 +141,22 @@ def make_out(out: Path, who: str) -> None:
                          f"{e.strerror or e}") from None
 
 
-def _check_injections(cfg: dict, end_s: float, from_flag: Sequence[str]) -> None:
+def _check_injections(cfg: RigConfig, end_s: float, from_flag: Sequence[str]) -> None:
     from shared.inject import parse_injection
 
-    for text in cfg["inject"]["events"]:
+    for text in cfg.inject.events:
         inj = parse_injection(text)
         source = "--inject" if text in from_flag else "inject.events:"
         if inj.at_s > end_s:
             raise UsageError(f"rig run: {source} {text!r}: T = {inj.at_s:g} s is after the "
                              f"run ends ({end_s:g} s simulated), so it would never happen")
-        why = inj.refused_under(cfg["run"]["clock"])
+        why = inj.refused_under(cfg.run.clock)
         if why:
             raise UsageError(f"rig run: {source} {text!r}: {why}")
 
 
-def _runner(cfg: dict) -> Callable[..., tuple[dict, dict]]:
-    if cfg["run"]["clock"] == "inline":
+def _runner(cfg: RigConfig) -> Callable[..., tuple[dict, dict]]:
+    if cfg.run.clock == "inline":
         from rig.inline import run_inline
 
         return run_inline
@@ -219,7 +218,7 @@ def run(experiment: str | None = None, mode: int | None = None,
             held.release()
 
 
-def _execute(cfg: dict, out_dir: Path | None, progress: Progress | None,
+def _execute(cfg: RigConfig, out_dir: Path | None, progress: Progress | None,
              live: Any = None) -> Run:
     from host.trajectory import TrajectoryError
     from rig.summary import Summarizer, summarize
@@ -265,11 +264,11 @@ def load(path: str | Path) -> Run:
     return Run(cfg, summary, messages, mcap.parent, mcap=mcap)
 
 
-def _summary_of_log(cfg: dict, messages: dict) -> dict:
+def _summary_of_log(cfg: RigConfig, messages: dict) -> dict:
     from rig.summary import summarize
 
     ticks = sum(len(m["k"]) for _, m in messages.get("/servo/tick", []))
-    facts = {"sim_time_s": ticks * cfg["servo"]["period_s"], "wall_time_s": 0.0}
+    facts = {"sim_time_s": ticks * cfg.servo.period_s, "wall_time_s": 0.0}
     s = summarize(cfg, messages, facts)
     s["wall_time_s"] = None
     return s
@@ -299,7 +298,7 @@ class Run:
     memory only). kept: the messages, if they are held in memory (None: read from the
     log when first asked for)."""
 
-    config: dict
+    config: RigConfig
     summary: dict
     kept: dict[str, list[tuple[int, dict]]] | None = field(default=None, repr=False)
     path: Path | None = None
@@ -415,14 +414,13 @@ def run_bench(kind: str, *, contacts: int = 20, force_rates: Sequence[float] | N
                              f"{who}: mode {mode}{at}")
         else:
             for speed in ("low", "high"):
-                files = [CONFIG_DIR / "experiments" / "wall-transition.toml", *config]
-                checked_plan(load_config(files, [*sets, f"task.speed={speed}",
-                                                 f"task.cycles={cycles}"]),
-                             f"{who}: {speed} speed")
+                checked_plan(layered_run_config("wall-transition", None, config, overrides=[
+                    *sets, f"task.speed={speed}", f"task.cycles={cycles}"]),
+                    f"{who}: {speed} speed")
     except ConfigError as e:
         raise UsageError(str(e)) from None
 
-    def runner(cfg: dict) -> tuple[dict, dict]:
+    def runner(cfg: RigConfig) -> tuple[dict, dict]:
         return _runner(cfg)(cfg, None)
 
     out_dir = Path(out) if out is not None else None

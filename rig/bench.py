@@ -23,7 +23,7 @@ import numpy as np
 
 from rig.faults import RigFaultError
 from rig.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
-from shared.config import CONFIG_DIR, load_config
+from shared.config import RigConfig, layer, run_config
 
 MODES = (1, 2, 3, 4, 5)
 RATE_MODES = (2, 4, 5)  # the modes whose force rate --force-rates sets
@@ -37,16 +37,16 @@ TOLERANCE_S = 5e-5  # measured figures within this of a formula bound count as i
 Runner = Callable[[dict], tuple[dict, dict]]
 
 
-def thesis_delays_s(cfg: dict) -> dict[str, list[float]]:
+def thesis_delays_s(cfg: RigConfig) -> dict[str, list[float]]:
     """The thesis's analytic ranges (docs/model.md) for this config's mode, evaluated with its own
     t_s, T_s, dt and dT_f (the filter's group delay). The formulas take the host's
     forwarding and the DSP's processing as instantaneous."""
-    T = cfg["servo"]["period_s"]
-    dt = cfg["servo"]["compute_time_s"]
-    d = cfg["force_dsp"]
-    ts = T if d["sync_with_servo"] else 1.0 / d["rate_hz"]
+    T = cfg.servo.period_s
+    dt = cfg.servo.compute_time_s
+    d = cfg.force_dsp
+    ts = T if d.sync_with_servo else 1.0 / d.rate_hz
     dTf = filter_delay_s(cfg) or 0.0  # a plug-in filter may not say
-    mode = cfg["mode"]["number"]
+    mode = cfg.mode.number
     sample = {1: [T + dt, T + dt], 2: [dt, ts + dt], 3: [dt + dTf, T + dt + dTf],
               4: [dt + dTf, ts + dt + dTf], 5: [dt + dTf, ts + dt + dTf]}[mode]
     switch = {1: [T + dt, T + dt], 2: [ts + dt, ts + dt], 3: [dTf + dt, 2 * T + dTf + dt],
@@ -54,41 +54,41 @@ def thesis_delays_s(cfg: dict) -> dict[str, list[float]]:
     return {"sample_delay_s": sample, "switching_delay_s": switch}
 
 
-def samples_behind(cfg: dict, window: np.ndarray) -> np.ndarray:
+def samples_behind(cfg: RigConfig, window: np.ndarray) -> np.ndarray:
     """How many raw samples the force each tick used averages: the host's window times
     the samples in each DSP record (a block in mode 3, else one)."""
-    d = cfg["force_dsp"]
-    per_record = d["block_length"] if d["filter"] == "block" else 1
+    d = cfg.force_dsp
+    per_record = d.block_length if d.filter == "block" else 1
     return np.maximum(window, 1) * per_record
 
 
-def mean_sample_ns(cfg: dict, tick: dict) -> np.ndarray:
+def mean_sample_ns(cfg: RigConfig, tick: dict) -> np.ndarray:
     """Per tick, the mean sample time of the raw samples behind the force it used."""
-    d = cfg["force_dsp"]
-    ts = cfg["servo"]["period_s"] if d["sync_with_servo"] else 1.0 / d["rate_hz"]
+    d = cfg.force_dsp
+    ts = cfg.servo.period_s if d.sync_with_servo else 1.0 / d.rate_hz
     n = samples_behind(cfg, tick["window"])
     return tick["sample_ns"] - (n - 1) * ts * 1e9 / 2.0
 
 
-def measured_filter_delay_s(cfg: dict, tick: dict) -> np.ndarray:
+def measured_filter_delay_s(cfg: RigConfig, tick: dict) -> np.ndarray:
     """Per tick, the age the filtering adds to the force the servo used: the mean age of
     the samples behind it, less the age of the newest raw sample the DSP had taken in
     time to reach that tick unfiltered (published, polled, forwarded). A block average
     thus pays for holding its block; a sliding average only its group delay."""
-    d = cfg["force_dsp"]
-    T = round(cfg["servo"]["period_s"] * 1e9)
+    d = cfg.force_dsp
+    T = round(cfg.servo.period_s * 1e9)
     valid = tick["sample_ns"] >= 0
     mean_sample = mean_sample_ns(cfg, tick)[valid]
     t_k = tick["k"][valid] * T
-    if d["sync_with_servo"]:
+    if d.sync_with_servo:
         newest_raw = t_k - T  # mode 1: the sample of the tick before, by construction
     else:
         # the newest sample that an unfiltered chain (DSP compute, one poll, forwarding)
         # gets to the servo by the tick
-        ts = round(1e9 / d["rate_hz"])
-        phase = round(d["phase_s"] * 1e9)
-        chain = round((d["compute_time_s"] + cfg["host"]["poll_period_s"]
-                       + cfg["host"]["forward_time_s"]) * 1e9)
+        ts = round(1e9 / d.rate_hz)
+        phase = round(d.phase_s * 1e9)
+        chain = round((d.compute_time_s + cfg.host.poll_period_s
+                       + cfg.host.forward_time_s) * 1e9)
         newest_raw = phase + np.floor((t_k - chain - phase) / ts) * ts
     return np.maximum(newest_raw - mean_sample, 0.0) * 1e-9
 
@@ -106,7 +106,7 @@ class Contact:
     steady_f: np.ndarray     # the force the servo read, once per tick, in steady contact
 
 
-def _contact(cfg: dict, messages: dict, facts: dict) -> Contact:
+def _contact(cfg: RigConfig, messages: dict, facts: dict) -> Contact:
     s = summarize(cfg, messages, facts)
     tick = concat(messages, "/servo/tick")
     truth = concat(messages, "/plant/truth")
@@ -132,22 +132,21 @@ class ModeResult:
 
     mode: int
     rate_hz: float
-    cfg: dict
+    cfg: RigConfig
     contacts: list[Contact] = field(default_factory=list)
 
 
 def mode_config(mode: int, rate_hz: float | None, overrides: Sequence[str] = (),
-                files: Sequence[str | Path] = ()) -> dict:
+                files: Sequence[str | Path] = ()) -> RigConfig:
     """The wall-transition task in this mode (at rate_hz if given), with the user's
     config files laid over it and then the overrides."""
     sets = list(overrides)
     if rate_hz is not None:
         sets.append(f"force_dsp.rate_hz={rate_hz}")
-    return load_config([CONFIG_DIR / "experiments" / "wall-transition.toml",
-                        CONFIG_DIR / "modes" / f"mode{mode}.toml", *files], sets)
+    return run_config("wall-transition", mode, files, overrides=sets)
 
 
-def contact_overrides(cfg: dict, i: int, seed: int) -> list[str]:
+def contact_overrides(cfg: RigConfig, i: int, seed: int) -> list[str]:
     """Contact i's jitter: the wall's true place and the force clock's phase (seeded).
     Contact i draws the same numbers in every mode, so the modes are compared on the same
     contacts (common random numbers) and their differences are not sampling noise."""
@@ -155,20 +154,20 @@ def contact_overrides(cfg: dict, i: int, seed: int) -> list[str]:
     zeta = ZETA_M + rng.uniform(-ZETA_JITTER_M, ZETA_JITTER_M)
     phase = rng.uniform(0.0, 1.0)
     sets = [f"plant.wall.zeta_m={zeta:.9f}", f"run.seed={seed * 1000 + i}"]
-    if not cfg["force_dsp"]["sync_with_servo"]:
+    if not cfg.force_dsp.sync_with_servo:
         # over a whole publication period: a block of 8 at 2 kHz spans a servo period, so
         # its phase against the tick decides how long the servo waits for it
         sets.append(f"force_dsp.phase_s={phase * publish_period_s(cfg):.9f}")
     return sets
 
 
-def _touch_time_s(cfg: dict) -> float:
+def _touch_time_s(cfg: RigConfig) -> float:
     """When the plan meets the believed wall (A): the latest a jittered wall is touched."""
     from host.trajectory import generate
 
     traj = generate(cfg)
     first = np.flatnonzero(traj.phase == 2)
-    return float(first[0] * cfg["servo"]["period_s"]) if first.size else 0.0
+    return float(first[0] * cfg.servo.period_s) if first.size else 0.0
 
 
 def modes_plan(rates: Sequence[float] | None) -> list[tuple[int, float | None]]:
@@ -193,7 +192,7 @@ def bench_modes(runner: Runner, contacts: int, seed: int, rates: Sequence[float]
         base = mode_config(mode, rate, overrides, files)
         if duration is None:
             duration = _touch_time_s(base) + SETTLE_S
-        res = ModeResult(mode, base["force_dsp"]["rate_hz"], base)
+        res = ModeResult(mode, base.force_dsp.rate_hz, base)
         for i in range(contacts):
             # the user's --set last: it may shorten or lengthen the runs, for one
             cfg = mode_config(mode, rate, [*contact_overrides(base, i, seed),
@@ -247,7 +246,7 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
         peaks = [x.summary["peak_normal_force_N"] for x in c]
         rows.append({
             "mode": r.mode, "force_rate_hz": r.rate_hz, "contacts": len(c),
-            "law": r.cfg["servo"]["law"],
+            "law": r.cfg.servo.law,
             "sample_delay_s": sample, "switching_delay_s": switch,
             "formula_sample_delay_s": formula["sample_delay_s"],
             "formula_switching_delay_s": formula["switching_delay_s"],
@@ -295,10 +294,9 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
     for speed in ("low", "high"):
         for zeta in TRANSITION_ZETAS_M:
             for control in ("transition", "direct"):
-                cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml", *files],
-                                  [*overrides, f"task.speed={speed}", f"plant.wall.zeta_m={zeta}",
-                                   f"servo.control={control}", f"run.seed={seed}",
-                                   f"task.cycles={cycles}"])
+                cfg = run_config("wall-transition", None, files, overrides=[
+                    *overrides, f"task.speed={speed}", f"plant.wall.zeta_m={zeta}",
+                    f"servo.control={control}", f"run.seed={seed}", f"task.cycles={cycles}"])
                 fault = None
                 try:
                     s = summarize(cfg, *runner(cfg))
@@ -308,14 +306,14 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                     fault = str(e)
                     s = summarize(cfg, *_until_safe_stop(cfg, e))
                 rows.append({"zeta_m": zeta, "speed": speed, "control": control,
-                             "law": cfg["servo"]["law"], "cycles": cycles,
+                             "law": cfg.servo.law, "cycles": cycles,
                              "peak_normal_force_N": s["peak_normal_force_N"],
                              "rebounds": s["rebounds"],
                              "observed_peak_normal_force_N": s["observed_peak_normal_force_N"],
                              "observed_rebounds": s["observed_rebounds"],
                              "observed_peak_per_cycle_N": s["observed_peak_per_cycle_N"],
                              "observed_rebounds_per_cycle": s["observed_rebounds_per_cycle"],
-                             "estimate_drift": estimate_drift(s, cfg["servo"]["beta0"]),
+                             "estimate_drift": estimate_drift(s, cfg.servo.beta0),
                              "force_error_l2": s["force_error_l2"],
                              "switch_s": s["switch_s"],
                              "first_contact_s": s["first_contact_s"], "fault": fault})
@@ -324,7 +322,7 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
     return rows
 
 
-def _until_safe_stop(cfg: dict, e: RigFaultError) -> tuple[dict, dict]:
+def _until_safe_stop(cfg: RigConfig, e: RigFaultError) -> tuple[dict, dict]:
     """What a run showed up to the servo's safe stop. The inline clock hands its telemetry
     over with the fault; the four-process clocks do not, so the same case is run again
     inline, whose telemetry is the virtual clock's byte for byte (the wall clock's differs
@@ -335,7 +333,7 @@ def _until_safe_stop(cfg: dict, e: RigFaultError) -> tuple[dict, dict]:
         raise e
     from rig.inline import run_inline
 
-    again = {**cfg, "run": {**cfg["run"], "clock": "inline"}}
+    again = layer(cfg, values={"run.clock": "inline"})
     try:
         run_inline(again, None)
     except RigFaultError as inline_fault:
@@ -391,7 +389,7 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
     # the comparisons between modes use each mode at its own configured rate (modes 4 and
     # 5 at 250 Hz against mode 3's 2 kHz blocks would compare rates, not modes); rate
     # sweeps are compared within a mode below
-    own = {m: mode_config(m, None)["force_dsp"]["rate_hz"] for m in MODES}
+    own = {m: mode_config(m, None).force_dsp.rate_hz for m in MODES}
     default = {r["mode"]: r for r in rows if r["force_rate_hz"] == own[r["mode"]]}
     out = []
     missing = [m for m in MODES if m not in default and any(r["mode"] == m for r in rows)]

@@ -75,8 +75,8 @@ def save_mode_plots(results: Sequence[ModeResult], out: Path) -> list[Path]:
     """Write transients.png and spectra.png into out; returns their paths."""
     cfg = results[0].cfg
     paths = []
-    for name, fig in (("transients.png", transients_figure(results, cfg["task"]["force_N"])),
-                      ("spectra.png", spectra_figure(results, 1.0 / cfg["servo"]["period_s"]))):
+    for name, fig in (("transients.png", transients_figure(results, cfg.task.force_N)),
+                      ("spectra.png", spectra_figure(results, 1.0 / cfg.servo.period_s))):
         path = out / name
         fig.savefig(path, dpi=120)
         plt.close(fig)

@@ -15,7 +15,7 @@ from pathlib import Path
 from rig import api
 from rig.api import UsageError, experiments, mode_numbers
 from rig.faults import RigFaultError
-from shared.config import ConfigError, load_config
+from shared.config import ConfigError, RigConfig, load_config
 
 
 class _Parser(argparse.ArgumentParser):
@@ -166,7 +166,7 @@ def _cmd_config(args: argparse.Namespace) -> int:
 
         print(json.dumps(json_schema(), indent=2))
         return 0
-    print(json.dumps(run_config(args), indent=2))
+    print(json.dumps(run_config(args).model_dump(), indent=2))
     return 0
 
 
@@ -278,7 +278,7 @@ def _positive_int(allow_zero: bool = False):  # noqa: ANN202
     return parse
 
 
-def run_config(args: argparse.Namespace) -> dict:
+def run_config(args: argparse.Namespace) -> RigConfig:
     """The layered config of a `rig run` (rig.api.run_config of its flags)."""
     return api.run_config(args.experiment, args.mode, args.config, args.overrides,
                           getattr(args, "inject", None) or (),
@@ -313,8 +313,8 @@ def _cmd_impact(args: argparse.Namespace) -> int:
     if args.sweep:
         from tqdm import tqdm
 
-        study = cfg["impact"]
-        total = len(study["speeds_mps"]) * len(study["angles_deg"]) * len(study["elbows"])
+        study = cfg.impact
+        total = len(study.speeds_mps) * len(study.angles_deg) * len(study.elbows)
         with tqdm(total=total, desc="impacts", unit="impact", file=sys.stderr,
                   disable=None, leave=False) as bar:
             try:
@@ -398,7 +398,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from rig.summary import law_title
 
     d = summary["sample_delay_s"]
-    surface = r.config["plant"]["contact"]["surface"]
+    surface = r.config.plant.contact.surface
     where = {"wall": f"zeta {summary['zeta_m'] * 1e3:.1f} mm", "cylinder": "cylinder",
              "none": "no workpiece"}[surface]
     print(f"{summary['experiment']}: mode {summary['mode']}, {law_title(r.config)}, "
@@ -559,7 +559,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     todo = sweep.pending(spec, out)
     workers = args.workers or sweep.local_workers()
     if (args.scheduler is None and workers > 1
-            and any(p.cfg["run"]["clock"] == "wall" for p in todo)):
+            and any(p.cfg.run.clock == "wall" for p in todo)):
         print("warning: rig sweep: wall-clock points running side by side share the cores; "
               "use --workers 1 for lateness figures of an unloaded machine", file=sys.stderr)
     with tqdm(total=len(todo), desc="sweep", unit="point", file=sys.stderr, disable=None,

@@ -12,7 +12,6 @@ thesis's figures, the same jump has the sign of -t^T H n.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable, Iterable
 
@@ -24,6 +23,7 @@ from plant.core import Plant
 from plant.dynamics import FN, FT, FX, FY, PEN, Q1, Q2, QD1, QD2, RECORD_WIDTH
 from shared.analog import AnalogLines
 from shared.arm import friction_terms, inverse_kinematics, jacobian, kinetic_energy, tip_mobility
+from shared.config import RigConfig, layer
 from shared.surface import frame, wall
 
 FIELDS = (
@@ -40,20 +40,17 @@ class ImpactError(ValueError):
     """The impact asked for cannot happen (unreachable point, tip stopped short)."""
 
 
-def _study_config(cfg: dict) -> dict:
+def _study_config(cfg: RigConfig) -> RigConfig:
     """The study's plant: the straight wall, tool not running (no shaking, no runout)."""
-    c = copy.deepcopy(cfg)
-    c["plant"]["contact"]["surface"] = "wall"
-    c["plant"]["tool"]["running"] = False
-    return c
+    return layer(cfg, values={"plant.contact.surface": "wall", "task.kind": "wall",
+                              "plant.tool.running": False})
 
 
-def sensor_peak_N(cfg: dict, lines: np.ndarray, h: float) -> float:
+def sensor_peak_N(cfg: RigConfig, lines: np.ndarray, h: float) -> float:
     """The largest force (in the sensor's plane) the force DSP reads from the plant's
     analog lines (ANALOG rows from t = 0, in step order) at its own rate: what its
     safety check sees. The bias is the first sample's (the tool is then in free air)."""
-    c = copy.deepcopy(cfg)
-    c["force_dsp"]["filter"], c["force_dsp"]["sync_with_servo"] = "none", False
+    c = layer(cfg, values={"force_dsp.filter": "none", "force_dsp.sync_with_servo": False})
     core, adc = ForceDspCore(c), Adc.from_config(c)
     ring = AnalogLines(h, lines.size + 2)
     ring.append_lines(lines)
@@ -65,47 +62,47 @@ def sensor_peak_N(cfg: dict, lines: np.ndarray, h: float) -> float:
     return float(np.max(np.hypot(recs["wrench"][:, 0], recs["wrench"][:, 1])))
 
 
-def run_impact(cfg: dict, speed: float, angle_deg: float, elbow: str) -> dict:
+def run_impact(cfg: RigConfig, speed: float, angle_deg: float, elbow: str) -> dict:
     """One free impact; returns the FIELDS as a dict (SI units)."""
     c = _study_config(cfg)
-    arm = c["plant"]["arm"]
-    beta = np.array([arm["p1"], arm["p2"], arm["p3"]])
-    l1, l2 = arm["l1"], arm["l2"]
-    w = c["plant"]["wall"]
-    surf = wall(w["alpha_rad"], w["d_believed_m"] - w["zeta_m"])
-    study = c["impact"]
-    y_c = study["contact_y_m"]
+    arm = c.plant.arm
+    beta = np.array([arm.p1, arm.p2, arm.p3])
+    l1, l2 = arm.l1, arm.l2
+    w = c.plant.wall
+    surf = wall(w.alpha_rad, w.d_believed_m - w.zeta_m)
+    study = c.impact
+    y_c = study.contact_y_m
     p_contact = np.array([surf.d - y_c * math.tan(surf.alpha), y_c])
     _, n, t = frame(p_contact, surf)
     theta = math.radians(angle_deg)
     u = math.sin(theta) * (-n) + math.cos(theta) * t
-    p_cut = p_contact - (study["cut_distance_m"] / math.sin(theta)) * u
+    p_cut = p_contact - (study.cut_distance_m / math.sin(theta)) * u
     try:
         q0 = inverse_kinematics(p_cut, l1, l2, elbow)
     except ValueError as e:
         raise ImpactError(str(e)) from None
     qd0 = np.linalg.solve(jacobian(q0, l1, l2), speed * u)
 
-    plant = Plant(c, c["run"]["seed"], q0, qd0, tangential=-study["friction_coefficient"])
+    plant = Plant(c, c.run.seed, q0, qd0, tangential=-study.friction_coefficient)
     lines0 = plant.front_end.last_lines.copy()
     zero = np.zeros(2)
     h = plant.h
     # Free flight to the wall (torques already cut), then the watch window.
-    t_flight = 4.0 * study["cut_distance_m"] / (speed * math.sin(theta)) + 0.01
+    t_flight = 4.0 * study.cut_distance_m / (speed * math.sin(theta)) + 0.01
     start = np.zeros((1, RECORD_WIDTH))
     start[0, [Q1, Q2, QD1, QD2]] = plant.state[:4]
-    start[0, PEN] = -study["cut_distance_m"]
-    n_steps = int(math.ceil((t_flight + study["window_s"]) / h))
+    start[0, PEN] = -study.cut_distance_m
+    n_steps = int(math.ceil((t_flight + study.window_s) / h))
     rec = np.vstack((start, plant.advance(zero, n_steps)))
     lines = np.concatenate((lines0, plant.front_end.last_lines))
     touch = np.flatnonzero(rec[:, PEN] > 0.0)
     if touch.size == 0:
         raise ImpactError(
             f"the tip never reached the wall at {speed} m/s, {angle_deg} deg: joint friction "
-            f"stopped it within the cut distance ({study['cut_distance_m']} m); lower "
+            f"stopped it within the cut distance ({study.cut_distance_m} m); lower "
             "impact.cut_distance_m or raise the speed")
     k0 = int(touch[0])
-    rec = rec[: k0 + int(math.ceil(study["window_s"] / h))]
+    rec = rec[: k0 + int(math.ceil(study.window_s / h))]
     after = np.flatnonzero(rec[k0:, PEN] <= 0.0)
     k1 = k0 + int(after[0]) if after.size else rec.shape[0] - 1
 
@@ -152,11 +149,11 @@ def run_impact(cfg: dict, speed: float, angle_deg: float, elbow: str) -> dict:
     }
 
 
-def sweep(cfg: dict, on_result: Callable[[dict], None] | None = None) -> list[dict]:
+def sweep(cfg: RigConfig, on_result: Callable[[dict], None] | None = None) -> list[dict]:
     """The thesis's grid (config impact.speeds_mps x angles_deg x elbows)."""
-    study = cfg["impact"]
+    study = cfg.impact
     grid: Iterable[tuple[float, float, str]] = (
-        (s, a, e) for e in study["elbows"] for s in study["speeds_mps"] for a in study["angles_deg"]
+        (s, a, e) for e in study.elbows for s in study.speeds_mps for a in study.angles_deg
     )
     results = []
     for s, a, e in grid:

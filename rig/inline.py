@@ -31,7 +31,7 @@ from plant.stage import PlantStage
 from rig.faults import RigFaultError
 from servo_dsp.core import law_class
 from servo_dsp.stage import ServoStage
-from shared.config import ConfigError
+from shared.config import ConfigError, RigConfig
 from shared.force_filter import FORCE_DSP, HOST, make_filter
 from shared.ports import CHAIN, port
 from shared.records import to_ns
@@ -43,14 +43,14 @@ Sink = Callable[[str, int, dict], None]
 LOG_BATCH_S = 0.1
 
 
-def check_timing(cfg: dict) -> None:
+def check_timing(cfg: RigConfig) -> None:
     """Refuse, before any process starts, a schedule that cannot run: every period must
     land on plant steps and host polls, each processor must finish its work inside its
     period, and the boards must hold what one servo tick moves."""
-    h = to_ns(cfg["plant"]["integration"]["step_s"])
-    T = to_ns(cfg["servo"]["period_s"])
-    dt = to_ns(cfg["servo"]["compute_time_s"])
-    poll = to_ns(cfg["host"]["poll_period_s"])
+    h = to_ns(cfg.plant.integration.step_s)
+    T = to_ns(cfg.servo.period_s)
+    dt = to_ns(cfg.servo.compute_time_s)
+    poll = to_ns(cfg.host.poll_period_s)
     if T % h or dt % h:
         raise ConfigError(f"servo.period_s ({T * 1e-9:g} s) and servo.compute_time_s "
                           f"({dt * 1e-9:g} s) must be whole multiples of "
@@ -63,7 +63,7 @@ def check_timing(cfg: dict) -> None:
                           f"host.poll_period_s ({poll * 1e-9:g} s)")
     _check_force_dsp(cfg)
     _check_plugins(cfg)
-    clock = cfg["run"]["clock"]
+    clock = cfg.run.clock
     slots = port("analog.lines").size
     if clock == "virtual" and T // h + 1 > slots:
         # the plant writes a whole tick of analog lines before the DSP reads any
@@ -71,13 +71,13 @@ def check_timing(cfg: dict) -> None:
                           f"per servo period overflow the {slots}-row analog-line ring of the "
                           f"virtual clock; use a step of at least "
                           f"{math.ceil(T / (slots - 1)) * 1e-9:g} s or --clock inline")
-    chunk = to_ns(cfg["wall"]["plant_chunk_s"])
+    chunk = to_ns(cfg.wall.plant_chunk_s)
     if clock == "wall" and chunk % h:
         raise ConfigError(f"wall.plant_chunk_s ({chunk * 1e-9:g} s) must be a whole multiple "
                           f"of plant.integration.step_s ({h * 1e-9:g} s)")
 
 
-def _check_plugins(cfg: dict) -> None:
+def _check_plugins(cfg: RigConfig) -> None:
     """The control law and the force filters the config names import, implement their
     interfaces and take its parameters (each processor loads its own again at start-up;
     this says so before any starts)."""
@@ -86,40 +86,40 @@ def _check_plugins(cfg: dict) -> None:
         make_filter(cfg, where)
 
 
-def _check_force_dsp(cfg: dict) -> None:
+def _check_force_dsp(cfg: RigConfig) -> None:
     """The force DSP is interrupt driven, once per sample: each sample's processing must
     end before the next; and its bias (and first block) must be taken before the tip can
     touch anything, or the servo has no force reading when it does."""
-    d = cfg["force_dsp"]
-    ts = cfg["servo"]["period_s"] if d["sync_with_servo"] else 1.0 / d["rate_hz"]
-    rate = ("servo.period_s, force_dsp.sync_with_servo" if d["sync_with_servo"]
-            else f"force_dsp.rate_hz = {d['rate_hz']:g}")
-    if d["compute_time_s"] >= ts:
-        raise ConfigError(f"force_dsp.compute_time_s ({d['compute_time_s']:g} s) must be "
+    d = cfg.force_dsp
+    ts = cfg.servo.period_s if d.sync_with_servo else 1.0 / d.rate_hz
+    rate = ("servo.period_s, force_dsp.sync_with_servo" if d.sync_with_servo
+            else f"force_dsp.rate_hz = {d.rate_hz:g}")
+    if d.compute_time_s >= ts:
+        raise ConfigError(f"force_dsp.compute_time_s ({d.compute_time_s:g} s) must be "
                           f"shorter than the force sampling period ({ts:g} s, {rate})")
-    task, surface = cfg["task"], cfg["plant"]["contact"]["surface"]
-    if task["kind"] not in ("wall", "cylinder") or surface == "none":
+    task, surface = cfg.task, cfg.plant.contact.surface
+    if task.kind not in ("wall", "cylinder") or surface == "none":
         return
-    g = task["cylinder" if surface == "cylinder" else "wall"]
-    scale = 1.0 if task["speed"] == "low" else g["high_speed_time_scale"]
-    approach = g["segment_times_s"][0] * scale  # C -> D, then D -> A meets the surface
-    block = d["block_length"] if d["filter"] == "block" else 1
-    first = (d["bias_samples"] + block) * ts + d["phase_s"]
+    g = task.cylinder if surface == "cylinder" else task.wall
+    scale = 1.0 if task.speed == "low" else g.high_speed_time_scale
+    approach = g.segment_times_s[0] * scale  # C -> D, then D -> A meets the surface
+    block = d.block_length if d.filter == "block" else 1
+    first = (d.bias_samples + block) * ts + d.phase_s
     if first > approach:
         raise ConfigError(
             f"force_dsp: its first force record comes {first:g} s after the start "
-            f"(force_dsp.bias_samples {d['bias_samples']} + a block of {block}, every "
+            f"(force_dsp.bias_samples {d.bias_samples} + a block of {block}, every "
             f"{ts:g} s), after the approach to the surface begins at {approach:g} s; "
             "sample faster or take fewer bias samples")
 
 
-def run_ticks(cfg: dict, table_ticks: int) -> int:
+def run_ticks(cfg: RigConfig, table_ticks: int) -> int:
     """How many servo ticks the run lasts: the whole downloaded table, or the first
     run.duration_s of it (benchmarks that only need the impact stop early)."""
-    d = cfg["run"]["duration_s"]
+    d = cfg.run.duration_s
     if d <= 0:
         return table_ticks
-    return max(1, min(table_ticks, int(round(d / cfg["servo"]["period_s"]))))
+    return max(1, min(table_ticks, int(round(d / cfg.servo.period_s))))
 
 
 def table_of(traj) -> dict:  # noqa: ANN001
@@ -134,7 +134,7 @@ class InlineRig:
     """One run of the whole rig in this process: the four processors' stages, stepped in
     data-flow order each tick."""
 
-    def __init__(self, cfg: dict, sink: Sink | None = None) -> None:
+    def __init__(self, cfg: RigConfig, sink: Sink | None = None) -> None:
         check_timing(cfg)
         self.cfg = cfg
         self.traj = generate(cfg)
@@ -193,7 +193,7 @@ class InlineRig:
             n_ticks = k + 1
             break
         self.servo.flush()
-        T = self.cfg["servo"]["period_s"]
+        T = self.cfg.servo.period_s
         p = self.plant.plant
         core = self.servo.core
         return {"loop_time_s": time.perf_counter() - wall0, "sim_time_s": n_ticks * T,
@@ -201,8 +201,9 @@ class InlineRig:
                 "counters": self.servo.counters(), "fault": core.fault_detail or None}
 
 
-def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], None] | None = None,
-               live: object = None, summarizer: object = None) -> tuple[dict, dict]:
+def run_inline(cfg: RigConfig, out_dir: Path | None,
+               progress: Callable[[int, int], None] | None = None, live: object = None,
+               summarizer: object = None) -> tuple[dict, dict]:
     """Run inline, log to out_dir/run.mcap if given; returns (messages by topic, facts).
     summarizer: a rig.summary.Summarizer fed every message; then no message is kept
     ({}). With a log it is fed from the log once the run is over, a message at a time:
@@ -210,7 +211,7 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
     a default cycle), as the multi-process launcher's recording loop does not."""
     from rig.recorder import Recorder, iter_channels
 
-    if cfg["inject"]["events"]:
+    if cfg.inject.events:
         raise ConfigError("inject.events: fault injection needs the four processes; use "
                           "--clock virtual or --clock wall")
     wall0 = time.perf_counter()
@@ -237,7 +238,7 @@ def run_inline(cfg: dict, out_dir: Path | None, progress: Callable[[int, int], N
         sink.flush()
         if facts["fault"]:
             # the last tick's time, as the processes' servo watermark gives it
-            t_ns = to_ns(facts["sim_time_s"]) - to_ns(cfg["servo"]["period_s"])
+            t_ns = to_ns(facts["sim_time_s"]) - to_ns(cfg.servo.period_s)
             emit(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": "servo_dsp",
                                           "reason": f"safe stop: {facts['fault']}"})
     finally:

@@ -458,7 +458,7 @@ def wall_rig_timing(seconds: float,
     from shared.config import CONFIG_DIR, load_config
 
     mode2 = [CONFIG_DIR / "modes" / "mode2.toml"]
-    cycle = sum(load_config(mode2)["task"]["wall"]["segment_times_s"])
+    cycle = sum(load_config(mode2).task.wall.segment_times_s)
     cfg = load_config(mode2, ["run.clock=wall", "task.speed=high",
                               f"task.wall.high_speed_time_scale={seconds / cycle!r}"])
     out: dict = {"mode": 2, "sim_time_s": None, "wall_time_s": None, "fault": None,

@@ -33,6 +33,7 @@ from rig.scheduling import Background, OtherLoad, quiet
 from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
+from shared.config import RigConfig
 from shared.dpram import SHM_DIR, Doorbell, remove_dead, wait_until
 from shared.ports import LAUNCHER, Handles
 from shared.process import WAIT_S, RunSpec, SilenceJudge, peak_rss_mib, pss_mib
@@ -49,7 +50,7 @@ STOP_S = 2.0
 ESTOP_WAIT_S = 1.0
 
 
-def run_processes(cfg: dict, out_dir: Path | None,
+def run_processes(cfg: RigConfig, out_dir: Path | None,
                   progress: Callable[[int, int], None] | None = None,
                   live: object = None, summarizer: object = None) -> tuple[dict, dict]:
     """Run the four-process rig under cfg's clock (virtual or wall); returns (messages,
@@ -131,7 +132,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
         sigint.install([p.pid for p in procs.values()])
         clock = lines
         log.boxes = [(p, lines.telemetry[p]) for p in PROCESSORS]
-        dog = _Watchdog(clock, procs, cfg["run"]["watchdog_s"], cfg["run"]["dsp_watchdog_s"],
+        dog = _Watchdog(clock, procs, cfg.run.watchdog_s, cfg.run.dsp_watchdog_s,
                         log)
         deaths = _DeathWatch(procs, clock, bells, _ABORT_LOCK)
         # The handshake: every processor attached, built and ready before time starts.
@@ -142,7 +143,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
             wait_until(lambda: False, 0.005, bell=bells["recorder"])
         startup = time.perf_counter() - wall0
         t_run = time.perf_counter()
-        delay = cfg["wall"]["start_delay_s"] if cfg["run"]["clock"] == "wall" else 0.0
+        delay = cfg.wall.start_delay_s if cfg.run.clock == "wall" else 0.0
         clock.start_ns.write(np.int64(time.monotonic_ns() + int(delay * 1e9)))
         dog.restart(time.monotonic() + delay)  # they sleep until the start instant
         for p in PROCESSORS:
@@ -204,7 +205,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
                 bell.ring()
             _stop(procs, log)
             # the log says what ended the run, at the rig time the servo had reached
-            t_ns = int(clock.wm_servo_dsp.read()[0]) * to_ns(cfg["servo"]["period_s"])
+            t_ns = int(clock.wm_servo_dsp.read()[0]) * to_ns(cfg.servo.period_s)
             who = e.process if isinstance(e, RigFaultError) else "launcher"
             why = (str(e) if isinstance(e, RigFaultError)
                    else f"interrupted ({_signal_name(e)})" if isinstance(e, KeyboardInterrupt)
@@ -231,7 +232,7 @@ def run_processes(cfg: dict, out_dir: Path | None,
     for m in last.values():
         for key, n in (m.get("counters") or {}).items():
             counters[key] = counters.get(key, 0) + n
-    facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg["servo"]["period_s"],
+    facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg.servo.period_s,
              "startup_s": startup, "wall_time_s": wall, "trajectory": traj,
              "saturated_steps": None, "impacts": None,
              "peak_rss_mb": {**{p: m["peak_rss_mb"] for p, m in last.items()},

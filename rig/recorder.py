@@ -29,6 +29,7 @@ from mcap.writer import CompressionType, Writer
 
 from rig import protolog
 from rig.faults import SetupError
+from shared.config import RigConfig
 from shared.telemetry import CHANNELS
 
 _OPTS = orjson.OPT_SERIALIZE_NUMPY
@@ -105,7 +106,7 @@ class Recorder:
     live: a rig.live.LiveView that gets every message too, as the same bytes (then path
     may be None: a run served live but kept in memory)."""
 
-    def __init__(self, path: str | Path | None, config: dict | None = None,
+    def __init__(self, path: str | Path | None, config: RigConfig | None = None,
                  live: Any = None) -> None:
         self._live = live
         self.closed = False
@@ -127,7 +128,7 @@ class Recorder:
         self._error: BaseException | None = None
         self._w.start(profile="", library="dpram-rig")
         if config is not None:
-            self._w.add_metadata(CONFIG_METADATA, {"json": json.dumps(config)})
+            self._w.add_metadata(CONFIG_METADATA, {"json": json.dumps(config.model_dump())})
         self._ids: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         for c in channel_schemas().values():

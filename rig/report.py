@@ -31,7 +31,13 @@ from host.trajectory import generate  # noqa: E402
 from rig.recorder import RunLogError, is_finished, read_run  # noqa: E402
 from rig.summary import concat, law_title, tracking_error_l2, xi_true  # noqa: E402
 from shared.arm import tip_positions  # noqa: E402
-from shared.config import CONFIG_DIR, ConfigError, load_config  # noqa: E402
+from shared.config import (  # noqa: E402
+    CONFIG_DIR,
+    ConfigError,
+    RigConfig,
+    config_from_log,
+    load_config,
+)
 from shared.records import CONSTRAINED, TRANSITION  # noqa: E402
 
 # the 30-40 Hz band the thesis saw on its force signal (docs/model.md)
@@ -50,23 +56,23 @@ class ReportError(Exception):
 class RunData:
     """One run as the figures need it: joined channels, config, summary."""
 
-    cfg: dict
+    cfg: RigConfig
     summary: dict | None
     tick: dict[str, np.ndarray]
     truth: dict[str, np.ndarray]
     plant_events: list[dict]
     servo_events: list[dict]
-    config_source: str  # "log" or "summary.json"
+    config_source: str  # "log", "log (without ...)" or "summary.json"
     partial: bool = False  # an unfinished log (its run was killed), read to its last chunk
 
     @property
     def title(self) -> str:
         """experiment, mode, the law that ran, zeta: the line every figure is titled with."""
         s = self.summary or {}
-        run, cfg = self.cfg["run"], self.cfg
-        exp = s.get("experiment", run["experiment"])
-        mode = s.get("mode", cfg["mode"]["number"])
-        zeta = s.get("zeta_m", cfg["plant"]["wall"]["zeta_m"])
+        run, cfg = self.cfg.run, self.cfg
+        exp = s.get("experiment", run.experiment)
+        mode = s.get("mode", cfg.mode.number)
+        zeta = s.get("zeta_m", cfg.plant.wall.zeta_m)
         line = f"{exp}, mode {mode}, {law_title(cfg)}"
         if self.surface_kind == "wall":
             line += rf", $\zeta$ = {zeta * 1e3:.1f} mm"
@@ -74,11 +80,11 @@ class RunData:
 
     @property
     def surface_kind(self) -> str:
-        return self.cfg["plant"]["contact"]["surface"]
+        return self.cfg.plant.contact.surface
 
     @property
     def period(self) -> float:
-        return self.cfg["servo"]["period_s"]
+        return self.cfg.servo.period_s
 
     @functools.cached_property
     def t(self) -> np.ndarray:
@@ -115,8 +121,8 @@ class RunData:
             q1, q2 = self.tick["q1_d"], self.tick["q2_d"]
         else:
             q1, q2 = self.tick["q1"], self.tick["q2"]
-        a = self.cfg["plant"]["arm"]
-        return tip_positions(q1, q2, a["l1"], a["l2"])
+        a = self.cfg.plant.arm
+        return tip_positions(q1, q2, a.l1, a.l2)
 
     @functools.cached_property
     def frames(self) -> tuple[np.ndarray, np.ndarray, tuple[str, str]]:
@@ -125,11 +131,11 @@ class RunData:
         world axes x and y stand in."""
         p = self.tips("tick")
         if self.surface_kind == "cylinder":
-            r = p - np.array(self.cfg["plant"]["cylinder"]["center_m"])
+            r = p - np.array(self.cfg.plant.cylinder.center_m)
             n = r / np.linalg.norm(r, axis=1)[:, None]
             return n, np.column_stack((-n[:, 1], n[:, 0])), ("normal", "tangential")
         if self.surface_kind == "wall":
-            al = self.cfg["plant"]["wall"]["alpha_rad"]
+            al = self.cfg.plant.wall.alpha_rad
             n = np.tile([-math.cos(al), -math.sin(al)], (p.shape[0], 1))
             t = np.tile([-math.sin(al), math.cos(al)], (p.shape[0], 1))
             return n, t, ("normal", "tangential")
@@ -152,7 +158,7 @@ class RunData:
 # ---- loading -------------------------------------------------------------------------
 
 
-def _rebuilt_config(summary: dict) -> dict:
+def _rebuilt_config(summary: dict) -> RigConfig:
     """The config of a log without a config record, from what summary.json names."""
     files = []
     exp = CONFIG_DIR / "experiments" / f"{summary['experiment']}.toml"
@@ -167,14 +173,25 @@ def _rebuilt_config(summary: dict) -> dict:
 PARTIAL_NOTE = "A partial log: its run did not finish (the launcher was killed)"
 
 
-def open_run(run: str | Path) -> tuple[Path, dict, dict, dict | None, str, bool]:
+def open_run(run: str | Path) -> tuple[Path, dict, RigConfig, dict | None, str, bool]:
     """(the log's path, its messages, the run's config, its summary.json or None, where
     the config came from: "log" or "summary.json", whether the log is partial) for RUN (a
-    run folder or an .mcap file); ReportError in one line if any of it cannot be had."""
+    run folder or an .mcap file); ReportError in one line if any of it cannot be had. A
+    log's config is read leniently (shared.config.config_from_log): the keys an older rig
+    wrote that this one no longer has are named in the source, "log (without ...)"."""
     try:
-        mcap, messages, cfg = read_run(run)
+        mcap, messages, stored = read_run(run)
     except RunLogError as e:
         raise ReportError(str(e)) from None
+    cfg: RigConfig | None = None
+    source = "log"
+    if stored is not None:
+        try:
+            cfg, dropped = config_from_log(stored)
+        except ConfigError as e:
+            raise ReportError(f"{mcap}: {e}") from None
+        if dropped:
+            source = f"log (without {', '.join(dropped)}: defaults in their place)"
     partial = not is_finished(mcap)
     summary_path = mcap.parent / "summary.json"
     summary = None
@@ -186,7 +203,6 @@ def open_run(run: str | Path) -> tuple[Path, dict, dict, dict | None, str, bool]
         if not isinstance(summary, dict):
             raise ReportError(f"{summary_path}: not a run summary (it holds a JSON "
                               f"{type(summary).__name__}, not an object)")
-    source = "log"
     if cfg is None:
         if summary is None:
             raise ReportError(f"{mcap}: the log predates the config record and there is no "
@@ -209,7 +225,7 @@ def load_run(run: str | Path) -> tuple[RunData, Path]:
     return run_data(cfg, summary, messages, source, partial), mcap.parent
 
 
-def run_data(cfg: dict, summary: dict | None, messages: dict, source: str = "log",
+def run_data(cfg: RigConfig, summary: dict | None, messages: dict, source: str = "log",
              partial: bool = False) -> RunData:
     """A run as the figures need it, from its messages by topic (read back from a log, or
     a run's own in memory: rig.api)."""
@@ -276,7 +292,7 @@ def _shade_laws(ax: object, run: RunData) -> None:
 def _mark_events(ax: object, run: RunData) -> None:
     """Vertical lines at first contact (plant), switch to the transition law and stable
     contact (servo)."""
-    start = ("constrained law (stable contact)" if run.cfg["servo"]["control"] == "transition"
+    start = ("constrained law (stable contact)" if run.cfg.servo.control == "transition"
              else "constrained law (planned point A)")
     marks = (("plant", "touch", None, "first contact (plant)", ":", "black"),
              ("servo", "law", "transition", "switch to transition law", "--",
@@ -370,21 +386,21 @@ def _draw_surfaces(ax: object, run: RunData, xlim: tuple, ylim: tuple) -> None:
     """The true surface (solid, material hatched) and the believed one (dashed), mm."""
     cfg = run.cfg
     if run.surface_kind == "wall":
-        w = cfg["plant"]["wall"]
-        ta = math.tan(w["alpha_rad"])
+        w = cfg.plant.wall
+        ta = math.tan(w.alpha_rad)
         y = np.linspace(ylim[0], ylim[1], 50)
-        x_true = (w["d_believed_m"] - w["zeta_m"]) * 1e3 - y * ta
-        x_bel = w["d_believed_m"] * 1e3 - y * ta
+        x_true = (w.d_believed_m - w.zeta_m) * 1e3 - y * ta
+        x_bel = w.d_believed_m * 1e3 - y * ta
         ax.fill_betweenx(y, x_true, max(xlim[1], float(x_true.max())) + 1e3, color="0.88",
                          lw=0, zorder=0, label="workpiece (true)")
         ax.plot(x_true, y, color="black", lw=1.6,
-                label=f"true wall (d - $\\zeta$ = {(w['d_believed_m'] - w['zeta_m']) * 1e3:.1f}"
+                label=f"true wall (d - $\\zeta$ = {(w.d_believed_m - w.zeta_m) * 1e3:.1f}"
                 " mm at y = 0)")
         ax.plot(x_bel, y, color=COLORS["believed"], ls="--", lw=1.3,
-                label=f"believed wall (planner's d = {w['d_believed_m'] * 1e3:.1f} mm)")
+                label=f"believed wall (planner's d = {w.d_believed_m * 1e3:.1f} mm)")
     elif run.surface_kind == "cylinder":
-        c = cfg["plant"]["cylinder"]
-        cx, cy, R = c["center_m"][0] * 1e3, c["center_m"][1] * 1e3, c["radius_m"] * 1e3
+        c = cfg.plant.cylinder
+        cx, cy, R = c.center_m[0] * 1e3, c.center_m[1] * 1e3, c.radius_m * 1e3
         ph = np.linspace(0, 2 * math.pi, 721)
         ax.fill(cx + R * np.cos(ph), cy + R * np.sin(ph), color="0.88", lw=0, zorder=0,
                 label="workpiece (true)")
@@ -414,7 +430,7 @@ def fig_path(run: RunData) -> Figure:
     if t_c is not None:
         i = min(int(np.searchsorted(run.t_truth, t_c)), tip.shape[0] - 1)
         xc, yc = tip[i]
-        half = max(6.0, 1.6 * run.cfg["plant"]["wall"]["zeta_m"] * 1e3)
+        half = max(6.0, 1.6 * run.cfg.plant.wall.zeta_m * 1e3)
         boxes.append((axes[1], (xc - 2 * half, xc + half), (yc - 2 * half, yc + 2 * half)))
     for a, xlim, ylim in boxes:
         _draw_surfaces(a, run, xlim, ylim)
@@ -492,8 +508,8 @@ def fig_estimates(run: RunData) -> Figure:
     """The adaptive laws' estimates against the plant's true values."""
     fig, axes = _figure(run, "Parameter and tangential-force estimates", 2, 2,
                         size=(9.0, 6.5), sharex=True)
-    arm = run.cfg["plant"]["arm"]
-    rows = [(f"beta{i}", f"p_{i}", rf"$\hat{{p}}_{i}$", arm[f"p{i}"], r"kg m$^2$")
+    arm = run.cfg.plant.arm
+    rows = [(f"beta{i}", f"p_{i}", rf"$\hat{{p}}_{i}$", getattr(arm, f"p{i}"), r"kg m$^2$")
             for i in (1, 2, 3)]
     rows.append(("xi_hat", r"\xi", r"$\hat{\xi}$", xi_true(run.cfg), "-"))
     for ax, (field, name, hat, true, unit) in zip(axes, rows, strict=True):
@@ -651,10 +667,16 @@ def index_html(run: RunData, pngs: list[str]) -> str:
         table = "<table>\n" + "\n".join(rows) + "\n</table>"
     else:
         table = "<p>No summary.json beside the log.</p>"
-    note = ("" if run.config_source == "log" else
-            "<p class=note>This log predates the config record: the surfaces and the arm "
-            "were rebuilt from summary.json's experiment, mode, control, zeta and seed; "
-            "flags such as --speed, --force or --set of the original run are not known.</p>")
+    if run.config_source == "summary.json":
+        note = ("<p class=note>This log predates the config record: the surfaces and the "
+                "arm were rebuilt from summary.json's experiment, mode, control, zeta and "
+                "seed; flags such as --speed, --force or --set of the original run are not "
+                "known.</p>")
+    elif run.config_source != "log":
+        note = ("<p class=note>This log was written by an older rig: its config was read "
+                f"from the {html.escape(run.config_source)}.</p>")
+    else:
+        note = ""
     if run.partial:
         note += (f"<p class=note>{html.escape(PARTIAL_NOTE)}: the figures end at its last "
                  "whole chunk.</p>")

@@ -22,6 +22,7 @@ import numpy as np
 
 from rig.observed import ReboundCounter
 from shared.arm import forward_kinematics, tip_positions
+from shared.config import RigConfig
 from shared.force_filter import FORCE_DSP, HOST, make_filter
 from shared.plugins import PluginError, load_class
 from shared.records import CONSTRAINED, CONTACT, FAULT_NAMES, LEAVE, TRANSITION
@@ -43,7 +44,7 @@ def _stats(x: np.ndarray) -> dict | None:
     return {"min": float(np.min(x)), "p50": float(np.median(x)), "max": float(np.max(x))}
 
 
-def filter_delay_s(cfg: dict) -> float | None:
+def filter_delay_s(cfg: RigConfig) -> float | None:
     """Group delay of the filters this config runs, the force DSP's plus the host's, as
     each declares it (ForceFilter.group_delay_s: (n - 1)/2 sample periods of the built-in
     length-n averages, mode 5 at its full window); 0 with no filter, None if a filter does
@@ -63,28 +64,28 @@ def filter_delay_s(cfg: dict) -> float | None:
     return total
 
 
-def _reports(cfg: dict, name: str) -> bool:
+def _reports(cfg: RigConfig, name: str) -> bool:
     """Whether the run's control law reports the estimate `name` (its /servo/tick column
     holds 0 if not); True if the law cannot be loaded here (an old log)."""
     from servo_dsp.law_api import ServoLaw
 
     try:
-        cls = load_class("servo.law", cfg["servo"]["law"], ServoLaw)
+        cls = load_class("servo.law", cfg.servo.law, ServoLaw)
     except (PluginError, KeyError):
         return True
     return name in cls.telemetry
 
 
-def publish_period_s(cfg: dict) -> float:
+def publish_period_s(cfg: RigConfig) -> float:
     """How often the force DSP publishes a record: each sample, each block, or each tick."""
-    d = cfg["force_dsp"]
-    if d["sync_with_servo"]:
-        return cfg["servo"]["period_s"]
-    n = d["block_length"] if d["filter"] == "block" else 1
-    return n / d["rate_hz"]
+    d = cfg.force_dsp
+    if d.sync_with_servo:
+        return cfg.servo.period_s
+    n = d.block_length if d.filter == "block" else 1
+    return n / d.rate_hz
 
 
-def expected_delays_s(cfg: dict) -> dict:
+def expected_delays_s(cfg: RigConfig) -> dict:
     """The delay ranges this config's mechanics give (docs/metrics.md derives them).
 
     sample: a record published p_f after its newest sample waits up to one poll period
@@ -92,12 +93,12 @@ def expected_delays_s(cfg: dict) -> dict:
     output leaves dt after. Mode 1 samples at the tick itself, one tick before it is used.
     switching (lower bound, and the bound if the first sample after the touch already
     crosses the threshold): the same chain plus up to one publish period and one tick."""
-    T = cfg["servo"]["period_s"]
-    dt = cfg["servo"]["compute_time_s"]
-    pf = cfg["force_dsp"]["compute_time_s"]
-    poll, fwd = cfg["host"]["poll_period_s"], cfg["host"]["forward_time_s"]
+    T = cfg.servo.period_s
+    dt = cfg.servo.compute_time_s
+    pf = cfg.force_dsp.compute_time_s
+    poll, fwd = cfg.host.poll_period_s, cfg.host.forward_time_s
     pub = publish_period_s(cfg)
-    if cfg["force_dsp"]["sync_with_servo"]:
+    if cfg.force_dsp.sync_with_servo:
         sample = [T + dt, T + dt]
         switch = [dt + pf + fwd, 2 * T + dt]
     else:
@@ -123,7 +124,7 @@ def band_rms(x: np.ndarray, rate: float, lo: float, hi: float) -> float:
 TOPICS = ("/plant/events", "/servo/events", "/servo/tick", "/plant/truth")
 
 
-def summarize(cfg: dict, messages: dict, facts: dict) -> dict:
+def summarize(cfg: RigConfig, messages: dict, facts: dict) -> dict:
     """The summary.json object of a run's messages by topic (a run read back from its
     log, or one whose runner kept its messages)."""
     s = Summarizer(cfg)
@@ -174,13 +175,13 @@ class Summarizer:
       cycle) and the constrained ticks still waiting for it need it;
     - the steady-contact force reads of the 30-40 Hz noise (one contact segment)."""
 
-    def __init__(self, cfg: dict) -> None:
+    def __init__(self, cfg: RigConfig) -> None:
         self.cfg = cfg
-        self.T = cfg["servo"]["period_s"]
-        self.f_nd = cfg["task"]["force_N"]
-        a = cfg["plant"]["arm"]
-        self.l1, self.l2 = a["l1"], a["l2"]
-        self.coords = (SurfaceCoords(cfg) if cfg["plant"]["contact"]["surface"] != "none"
+        self.T = cfg.servo.period_s
+        self.f_nd = cfg.task.force_N
+        a = cfg.plant.arm
+        self.l1, self.l2 = a.l1, a.l2
+        self.coords = (SurfaceCoords(cfg) if cfg.plant.contact.surface != "none"
                        else None)
         # events
         self.touches = 0
@@ -519,10 +520,10 @@ class Summarizer:
         last = self.last
         sim, wall = facts["sim_time_s"], facts["wall_time_s"]
         return {
-            "experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
-            "control": cfg["servo"]["control"], "law": cfg["servo"]["law"],
-            "clock": cfg["run"]["clock"],
-            "zeta_m": cfg["plant"]["wall"]["zeta_m"], "seed": cfg["run"]["seed"],
+            "experiment": cfg.run.experiment, "mode": cfg.mode.number,
+            "control": cfg.servo.control, "law": cfg.servo.law,
+            "clock": cfg.run.clock,
+            "zeta_m": cfg.plant.wall.zeta_m, "seed": cfg.run.seed,
             "sim_time_s": sim, "wall_time_s": wall, "startup_s": facts.get("startup_s"),
             "realtime_factor": sim / wall if wall > 0 else None,
             "first_contact_s": first_contact, "switch_s": self.switch_s,
@@ -566,19 +567,19 @@ class Summarizer:
         }
 
 
-def cycle_tracking_l2(cfg: dict, q1: np.ndarray, q2: np.ndarray, q1_d: np.ndarray,
+def cycle_tracking_l2(cfg: RigConfig, q1: np.ndarray, q2: np.ndarray, q1_d: np.ndarray,
                       q2_d: np.ndarray) -> tuple[float, float, float]:
     """One cycle's L2 norms sqrt(sum e^2 T_s) of the tracking error (resolver reading
     minus the servo's desired value, every tick): the tip's distance from its desired
     place (m s^1/2) and each joint's error (rad s^1/2), the thesis's free-motion tables."""
-    a, T = cfg["plant"]["arm"], cfg["servo"]["period_s"]
-    e_tip = np.linalg.norm(tip_positions(q1, q2, a["l1"], a["l2"])
-                           - tip_positions(q1_d, q2_d, a["l1"], a["l2"]), axis=1)
+    a, T = cfg.plant.arm, cfg.servo.period_s
+    e_tip = np.linalg.norm(tip_positions(q1, q2, a.l1, a.l2)
+                           - tip_positions(q1_d, q2_d, a.l1, a.l2), axis=1)
     return tuple(math.sqrt(float(np.sum(e ** 2)) * T)
                  for e in (e_tip, q1 - q1_d, q2 - q2_d))
 
 
-def tracking_error_l2(cfg: dict, tick: dict) -> dict | None:
+def tracking_error_l2(cfg: RigConfig, tick: dict) -> dict | None:
     """cycle_tracking_l2 of every task cycle of a run's ticks (the summary's
     tracking_error_l2, from the ticks themselves: a report of a partial log)."""
     if not tick:
@@ -589,21 +590,21 @@ def tracking_error_l2(cfg: dict, tick: dict) -> dict | None:
     return {key: [p[i] for p in per] for i, key in enumerate(("tip_m", "q1_rad", "q2_rad"))}
 
 
-def xi_true(cfg: dict) -> float:
+def xi_true(cfg: RigConfig) -> float:
     """The plant's tangential force coefficient in its finishing mode (0: plain surface
     following, the friction coefficient)."""
-    tool = cfg["plant"]["tool"]
-    return {0: tool["friction_coefficient"], 1: tool["grinding_coefficient_mode1"],
-            2: tool["grinding_coefficient_mode2"]}[tool["finishing_mode"]]
+    tool = cfg.plant.tool
+    return {0: tool.friction_coefficient, 1: tool.grinding_coefficient_mode1,
+            2: tool.grinding_coefficient_mode2}[tool.finishing_mode]
 
 
-def law_title(cfg: dict) -> str:
+def law_title(cfg: RigConfig) -> str:
     """The law that ran, in words for titles and tables: the thesis's controller by its
     control (transition or direct) where there is a surface, by its motion law (adaptive
     or computed-torque) in free motion; a plug-in law by its import path."""
-    servo = cfg["servo"]
-    if not servo["law"].startswith("servo_dsp."):
-        return f"law {servo['law']}"
-    if cfg["plant"]["contact"]["surface"] == "none":
-        return f"{servo['motion_law']} control"
-    return f"{servo['control']} control"
+    servo = cfg.servo
+    if not servo.law.startswith("servo_dsp."):
+        return f"law {servo.law}"
+    if cfg.plant.contact.surface == "none":
+        return f"{servo.motion_law} control"
+    return f"{servo.control} control"

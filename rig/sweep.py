@@ -36,9 +36,10 @@ from typing import Any
 from shared.config import (
     CONFIG_DIR,
     ConfigError,
-    load_config,
+    RigConfig,
     parse_toml,
     read_text_bounded,
+    run_config,
 )
 
 # Axes named like the `rig run` flags that set one key (rig/cli.py run_config).
@@ -68,7 +69,7 @@ class Point:
 
     index: int  # place in the design (spec order), from 0
     axes: dict[str, Any]
-    cfg: dict
+    cfg: RigConfig
     id: str
 
     def describe(self) -> str:
@@ -246,33 +247,19 @@ def modes() -> list[int]:
                   if p.stem[4:].isdigit())
 
 
-def point_config(values: dict[str, Any], files: Iterable[Path] = ()) -> dict:
-    """The resolved config of one point, layered as `rig run` layers its flags: defaults <
-    experiment < mode < the spec's config files < flag-named values < dotted keys."""
-    layers: list[Path] = []
-    if "experiment" in values:
-        name = values["experiment"]
-        known = sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.toml"))
-        if name not in known:  # by name only: "../rig" must not reach another file
-            raise ConfigError(f"experiment: unknown experiment {name!r}; valid: "
-                              + ", ".join(known))
-        layers.append(CONFIG_DIR / "experiments" / f"{name}.toml")
-    if "mode" in values:
-        mode, valid_modes = values["mode"], modes()
-        if isinstance(mode, bool) or mode not in valid_modes:
-            raise ConfigError(f"mode: unknown mode {mode!r}; valid: "
-                              + ", ".join(map(str, valid_modes)))
-        layers.append(CONFIG_DIR / "modes" / f"mode{mode}.toml")
-    layers.extend(files)
+def point_config(values: dict[str, Any], files: Iterable[Path] = ()) -> RigConfig:
+    """The resolved config of one point, layered as `rig run` layers its flags
+    (shared.config.run_config): defaults < experiment < mode < the spec's config files <
+    flag-named values < dotted keys."""
     sets = [f"{FLAG_KEYS[k]}={_toml_value(v)}" for k, v in values.items() if k in FLAG_KEYS]
     sets += [f"{k}={_toml_value(v)}" for k, v in values.items() if "." in k]
-    return load_config(layers, sets)
+    return run_config(values.get("experiment"), values.get("mode"), files, overrides=sets)
 
 
-def point_id(cfg: dict) -> str:
+def point_id(cfg: RigConfig) -> str:
     """A stable name for a resolved config: the same config always gets the same id, and
     any change to any key gives another."""
-    text = json.dumps(cfg, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    text = json.dumps(cfg.model_dump(), sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
@@ -364,7 +351,7 @@ def _one_line(e: BaseException, limit: int = 300) -> str:
     return line if len(line) <= limit else line[: limit - 3] + "..."
 
 
-def run_point(cfg: dict, log_dir: str | None = None) -> dict:
+def run_point(cfg: RigConfig, log_dir: str | None = None) -> dict:
     """Run one point in this process and return its record: {"status": "done",
     "summary": ...} or {"status": "failed", "error": one line, "detail": traceback}.
     Never raises for a failing run, so one bad point cannot stop the others."""
@@ -377,24 +364,24 @@ def run_point(cfg: dict, log_dir: str | None = None) -> dict:
         if log_dir is not None:
             out = Path(log_dir)
             out.mkdir(parents=True, exist_ok=True)
-        runner = run_inline if cfg["run"]["clock"] == "inline" else run_processes
+        runner = run_inline if cfg.run.clock == "inline" else run_processes
         messages, facts = runner(cfg, out)
         return {"status": "done", "summary": summarize(cfg, messages, facts)}
     except Exception as e:  # noqa: BLE001 - a failed point is data, reported in its row
         return {"status": "failed", "error": _one_line(e), "detail": traceback.format_exc()}
 
 
-def cluster_point(cfg: dict, log_dir: str | None = None) -> dict:
+def cluster_point(cfg: RigConfig, log_dir: str | None = None) -> dict:
     """run_point as a Dask task. An inline point runs in the worker itself; a virtual or
     wall point forks four processes, which a Dask worker (a daemon process with threads
     of its own) must not do, so it runs in a fresh interpreter started for it."""
-    if cfg["run"]["clock"] == "inline":
+    if cfg.run.clock == "inline":
         return run_point(cfg, log_dir)
     root = str(Path(__file__).resolve().parents[1])  # the same code as this worker's
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     r = subprocess.run([sys.executable, "-m", "rig.sweep"], cwd=root, env=env, text=True,
-                       input=json.dumps({"cfg": cfg, "log_dir": log_dir}),
+                       input=json.dumps({"cfg": cfg.model_dump(), "log_dir": log_dir}),
                        capture_output=True, check=False)
     try:
         return json.loads(r.stdout)
@@ -425,7 +412,7 @@ def _quiet_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _in_worker(fn: PointFn, cfg: dict, log_dir: str | None) -> dict:
+def _in_worker(fn: PointFn, cfg: RigConfig, log_dir: str | None) -> dict:
     """Run one point in a pool worker; Ctrl-C reaches the run (a virtual run's launcher
     then stops its processes in order) only while one is running."""
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -590,11 +577,11 @@ def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _identity(cfg: dict) -> dict[str, Any]:
+def _identity(cfg: RigConfig) -> dict[str, Any]:
     """The columns a failed point still gets, from its config (summary.json's first keys)."""
-    return {"experiment": cfg["run"]["experiment"], "mode": cfg["mode"]["number"],
-            "control": cfg["servo"]["control"], "clock": cfg["run"]["clock"],
-            "zeta_m": cfg["plant"]["wall"]["zeta_m"], "seed": cfg["run"]["seed"]}
+    return {"experiment": cfg.run.experiment, "mode": cfg.mode.number,
+            "control": cfg.servo.control, "clock": cfg.run.clock,
+            "zeta_m": cfg.plant.wall.zeta_m, "seed": cfg.run.seed}
 
 
 def _machine(name: str) -> bool:
@@ -672,7 +659,7 @@ def run_sweep(spec: Spec, out: Path, workers: int | None = None,
     for p in todo:
         point_dir(out, p.id).mkdir(parents=True, exist_ok=True)
         _write_atomic(point_dir(out, p.id) / "point.json",
-                      json.dumps({"axes": p.axes, "config": p.cfg}, indent=2) + "\n")
+                      json.dumps({"axes": p.axes, "config": p.cfg.model_dump()}, indent=2) + "\n")
     log_dirs = {p.id: (str(point_dir(out, p.id).resolve()) if logs else None) for p in todo}
 
     def on_result(p: Point, res: dict) -> None:
@@ -713,7 +700,7 @@ def _point_main() -> int:
     """`python -m rig.sweep`: run one point given as JSON on stdin ({"cfg", "log_dir"})
     and print its record as JSON (cluster_point's fresh interpreter)."""
     req = json.load(sys.stdin)
-    res = run_point(req["cfg"], req.get("log_dir"))
+    res = run_point(RigConfig.model_validate(req["cfg"]), req.get("log_dir"))
     sys.stdout.write(json.dumps(res))
     return 0
 

@@ -16,10 +16,10 @@ import numpy as np
 from rig.cli import build_parser, run_config
 from rig.inline import run_inline
 from rig.recorder import encode_json
-from shared.config import CONFIG_DIR, load_config
+from shared.config import CONFIG_DIR, RigConfig, load_config
 
 
-def configs() -> dict[str, dict]:
+def configs() -> dict[str, RigConfig]:
     """The default rig and modes 1-5 x transition/direct, one cycle each."""
     out = {"default": run_config(build_parser().parse_args(["run"]))}
     for mode in range(1, 6):

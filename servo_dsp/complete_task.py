@@ -31,22 +31,22 @@ class CompleteTask(ServoLaw):
     def __init__(self, setup: LawSetup) -> None:
         super().__init__(setup)
         cfg = setup.cfg
-        s = cfg["servo"]
-        a = cfg["plant"]["arm"]
-        self.l1, self.l2 = a["l1"], a["l2"]
-        self.period = s["period_s"]
+        s = cfg.servo
+        a = cfg.plant.arm
+        self.l1, self.l2 = a.l1, a.l2
+        self.period = s.period_s
         self.gains = Gains.from_config(cfg)
-        self.adaptive = s["motion_law"] == "adaptive"
-        self.adapt_xi = s["adapt_xi"]
+        self.adaptive = s.motion_law == "adaptive"
+        self.adapt_xi = s.adapt_xi
         self.table = table = setup.table
         self.surface = setup.surface
-        self.modifier = Modifier(table, self.surface, cfg["task"]["elbow"],
-                                 s["transition_depth_m"])
+        self.modifier = Modifier(table, self.surface, cfg.task.elbow,
+                                 s.transition_depth_m)
         self.supervisor = Supervisor(cfg)
-        self.beta_hat = tuple(float(b) for b in s["beta0"])  # (p1, p2, p3)
-        self.xi_hat = s["xi0"]
+        self.beta_hat = tuple(float(b) for b in s.beta0)  # (p1, p2, p3)
+        self.xi_hat = s.xi0
         self.e_vfn = 0.0
-        self.sigma_mode = 1.0 if s["tangential_model"] == "along" else -1.0
+        self.sigma_mode = 1.0 if s.tangential_model == "along" else -1.0
         self._travel = [1.0 if x >= 0.0 else -1.0 for x in table["surf"][:, 1].tolist()]
 
     def new_cycle(self, cycle: int) -> None:

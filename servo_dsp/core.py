@@ -16,6 +16,7 @@ import numpy as np
 
 from servo_dsp.geometry import ServoSurface
 from servo_dsp.law_api import LAW_KINDS, TICK_COLUMNS, LawInput, LawOutput, LawSetup, ServoLaw
+from shared.config import RigConfig
 from shared.plugins import PluginError, load_class, make_params
 from shared.records import (  # noqa: F401 - FAULT_* re-exported: the servo's codes
     FAULT_ESTOP,
@@ -59,14 +60,14 @@ class TickInput:
 class ServoCore:
     """The servo's tick around its control law: inputs, safety, the law, its checks."""
 
-    def __init__(self, cfg: dict, table: dict) -> None:
-        s = cfg["servo"]
-        self.period = s["period_s"]
-        self.dt_ns = to_ns(s["compute_time_s"])
+    def __init__(self, cfg: RigConfig, table: dict) -> None:
+        s = cfg.servo
+        self.period = s.period_s
+        self.dt_ns = to_ns(s.compute_time_s)
         self.period_ns = to_ns(self.period)
         self.table = table
         self.surface = ServoSurface(cfg)
-        self.limits = np.array(s["joint_limits_rad"])
+        self.limits = np.array(s.joint_limits_rad)
         self._lim = tuple(float(x) for x in self.limits.ravel())
         # the table is one task cycle's rows, repeated table["cycles"] times: tick k reads
         # row k % rows of cycle k // rows (the last row of the last cycle past the end), so
@@ -80,12 +81,12 @@ class ServoCore:
         # interlocks: the force DSP's safety limit (its flag, or the field's magnitude), the
         # amplifiers' peak torque (the command is counted over it, and a run of it longer
         # than saturation_trip_s trips), a field older than stale_field_s (counted)
-        self.force_limit = cfg["force_dsp"]["safety_limit_N"]
-        self.torque_limit = tuple(float(x) for x in cfg["plant"]["motor"]["torque_limit"])
-        self.saturation_trip_ticks = max(1, int(math.ceil(s["saturation_trip_s"] / self.period
+        self.force_limit = cfg.force_dsp.safety_limit_N
+        self.torque_limit = tuple(float(x) for x in cfg.plant.motor.torque_limit)
+        self.saturation_trip_ticks = max(1, int(math.ceil(s.saturation_trip_s / self.period
                                                           - 1e-9)))
-        self.hold_ticks = int(math.ceil(s["safe_stop_hold_s"] / self.period - 1e-9))
-        self.stale_ns = to_ns(s["stale_field_s"])
+        self.hold_ticks = int(math.ceil(s.safe_stop_hold_s / self.period - 1e-9))
+        self.stale_ns = to_ns(s.stale_field_s)
         self.saturated_ticks = 0
         self.stale_field_reads = 0
         self._saturated_run = 0
@@ -96,7 +97,7 @@ class ServoCore:
         # as a fault in the DSP's arithmetic would be, seen by the output checks
         self.tamper: Callable[[np.ndarray], np.ndarray] | None = None
         self.impacts = 0
-        self.law_path = s["law"]
+        self.law_path = s.law
         self.law, plan = self._build_law(cfg, table)
         self._plan = list(zip(plan["q"], plan["qd"], plan["qdd"], strict=True))  # row views
         names = type(self.law).telemetry
@@ -113,10 +114,10 @@ class ServoCore:
         self._law_cycle = -1
         self._last_law = -1
 
-    def _build_law(self, cfg: dict, table: dict) -> tuple[ServoLaw, dict]:
+    def _build_law(self, cfg: RigConfig, table: dict) -> tuple[ServoLaw, dict]:
         """Load servo.law in this process and build it (before time starts); with the
         read-only plan it was given."""
-        s = cfg["servo"]
+        s = cfg.servo
         cls, params = law_class(cfg)
         plan = {}
         for key, v in table.items():  # the law reads the plan; it cannot write it
@@ -124,13 +125,13 @@ class ServoCore:
                 v = v.view()
                 v.flags.writeable = False
             plan[key] = v
-        setup = LawSetup(s["law"], cfg, params, plan, ServoSurface(cfg))
+        setup = LawSetup(s.law, cfg, params, plan, ServoSurface(cfg))
         try:
             return cls(setup), plan
         except PluginError:
             raise
         except Exception as e:  # noqa: BLE001 - whatever the law's constructor raises
-            raise PluginError(f"servo.law = {s['law']!r}: building {cls.__name__} raised "
+            raise PluginError(f"servo.law = {s.law!r}: building {cls.__name__} raised "
                               f"{type(e).__name__}: {_one_line(e)}") from None
 
     def tick(self, inp: TickInput) -> tuple[np.ndarray, TickRow, list[float] | None]:
@@ -308,18 +309,18 @@ class ServoCore:
                       f"(limit {self.force_limit:g} N)")
 
 
-def law_class(cfg: dict) -> tuple[type[ServoLaw], object]:
+def law_class(cfg: RigConfig) -> tuple[type[ServoLaw], object]:
     """The class servo.law names, imported and checked, and its Params from
     servo.law_params: a PluginError (one line) if either does not fit."""
-    s = cfg["servo"]
-    cls = load_class("servo.law", s["law"], ServoLaw)
+    s = cfg.servo
+    cls = load_class("servo.law", s.law, ServoLaw)
     names = cls.telemetry
     if (not isinstance(names, tuple) or len(set(names)) != len(names)
             or not all(isinstance(n, str) and n.isidentifier() and n not in ("k", "t_ns")
                        for n in names)):
-        raise PluginError(f"servo.law = {s['law']!r}: {cls.__name__}.telemetry must be a "
+        raise PluginError(f"servo.law = {s.law!r}: {cls.__name__}.telemetry must be a "
                           "tuple of distinct names (identifiers other than k, t_ns)")
-    return cls, make_params(cls, "servo.law_params", s["law_params"])
+    return cls, make_params(cls, "servo.law_params", s.law_params)
 
 
 class _OutputError(Exception):

@@ -12,6 +12,7 @@ from numba import njit
 
 from servo_dsp.laws import normal_tangent
 from shared.arm import forward_kinematics, jacobian_terms
+from shared.config import RigConfig
 from shared.surface import SurfaceCoords
 
 
@@ -57,9 +58,9 @@ def surface_to_joint(s: float, u: float, sd: float, ud: float, sdd: float, udd: 
 class ServoSurface:
     """Believed surface plus an offset delta along the outward normal (m)."""
 
-    def __init__(self, cfg: dict) -> None:
-        a = cfg["plant"]["arm"]
-        self.l1, self.l2 = a["l1"], a["l2"]
+    def __init__(self, cfg: RigConfig) -> None:
+        a = cfg.plant.arm
+        self.l1, self.l2 = a.l1, a.l2
         self.coords = c = SurfaceCoords(cfg)
         self.delta = 0.0
         if c.kind == "cylinder":

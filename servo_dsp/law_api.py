@@ -27,6 +27,7 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from servo_dsp.geometry import ServoSurface
+from shared.config import RigConfig
 from shared.records import CONSTRAINED, MOTION, TRANSITION
 
 # The /servo/tick columns a law reports by naming them in its telemetry: the desired
@@ -45,7 +46,7 @@ class LawSetup:
     """What a law is built from, before time starts."""
 
     path: str                     # the import path servo.law named
-    cfg: Mapping[str, Any]        # the run's resolved config (read, do not change)
+    cfg: RigConfig        # the run's resolved config (read, do not change)
     params: Any                   # the law's Params from servo.law_params (None: none)
     # The downloaded trajectory: one task cycle of N rows, as read-only arrays (the run
     # repeats it `cycles` times; LawInput.row is the row of a tick): q, qd, qdd (N, 2) rad,
@@ -58,7 +59,7 @@ class LawSetup:
     @property
     def period_s(self) -> float:
         """The control period T_s."""
-        return float(self.cfg["servo"]["period_s"])
+        return float(self.cfg.servo.period_s)
 
 
 class LawInput(NamedTuple):

@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from shared.arm import coriolis_terms, jacobian_terms, mass_terms, tip_terms
+from shared.config import RigConfig
 
 # Step for the directional derivatives dQ/dt, d(vbar)/dt along qd.
 _EPS = 1e-6
@@ -46,11 +47,11 @@ class Gains:
     sign_boundary: float
 
     @classmethod
-    def from_config(cls, cfg: dict) -> Gains:
-        s = cfg["servo"]
-        return cls(np.array(s["fv"], float), np.array(s["lambda_p"], float),
-                   np.array(s["adaptation_gain"], float), np.array(s["lambda_tn"], float),
-                   s["force_integral_gain"], s["gamma_f"], s["sign_boundary_rad_s"])
+    def from_config(cls, cfg: RigConfig) -> Gains:
+        s = cfg.servo
+        return cls(np.array(s.fv, float), np.array(s.lambda_p, float),
+                   np.array(s.adaptation_gain, float), np.array(s.lambda_tn, float),
+                   s.force_integral_gain, s.gamma_f, s.sign_boundary_rad_s)
 
 
 @njit(cache=True, inline="always")

@@ -56,7 +56,7 @@ class Servo(Processor):
         if peer.aborted():
             raise Aborted
         table = rows_to_table(RingReader(peer.reader("servo.table")).read(),
-                              spec.cfg["servo"]["period_s"], spec.cfg["task"]["cycles"])
+                              spec.cfg.servo.period_s, spec.cfg.task.cycles)
         self.resolver_ring = peer.reader("motor.resolver")
         self.field_ring = peer.reader("servo.field")
         self.estop = peer.reader("servo.estop")
@@ -121,7 +121,7 @@ class Servo(Processor):
         self.resolver = RingReader(self.resolver_ring, latest_only=True)
         self.field = RingReader(self.field_ring, latest_only=True)
         self.now = self.pacer.now
-        self.dt = to_ns(self.spec.cfg["servo"]["compute_time_s"])
+        self.dt = to_ns(self.spec.cfg.servo.compute_time_s)
         self.reading = None
         self.stale = 0
         self.k = 0

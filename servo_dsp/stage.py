@@ -10,6 +10,7 @@ import numpy as np
 from numba import njit
 
 from servo_dsp.core import FAULT_NAMES, FAULT_RIG, ServoCore, TickInput
+from shared.config import RigConfig
 from shared.records import FORCE_FIELD, LAW_NAMES, TORQUE, to_ns
 from shared.telemetry import SERVO_EVENTS, SERVO_LAW, SERVO_TICK, TickRow, law_rows, tick_rows
 
@@ -37,17 +38,17 @@ def _torque(k: int, out_ns: int, tau: np.ndarray, row: np.ndarray) -> None:
 
 
 class ServoStage:
-    def __init__(self, cfg: dict, table: dict, sink: Sink) -> None:
+    def __init__(self, cfg: RigConfig, table: dict, sink: Sink) -> None:
         self.core = ServoCore(cfg, table)
         self.table = table
         self.sink = sink
         self.ticks: list[TickRow] = []  # /servo/tick rows not yet sent
-        self.batch_every = max(1, int(round(0.1 / cfg["servo"]["period_s"])))
+        self.batch_every = max(1, int(round(0.1 / cfg.servo.period_s)))
         self.n = table["phase"].size * table["cycles"]  # the run's ticks
         self.last_law = -1
         self.field = np.zeros(1, FORCE_FIELD)
         self.field["sample_ns"] = -1
-        self.period_ns = to_ns(cfg["servo"]["period_s"])
+        self.period_ns = to_ns(cfg.servo.period_s)
         # the law's own telemetry (/servo/law), if it declares any beyond the estimates
         self.law_names = self.core.law_names
         self.law_ticks: list[tuple] = []

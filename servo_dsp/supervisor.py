@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+from shared.config import RigConfig
 from shared.records import APPROACH, CONSTRAINED, CONTACT, LEAVE, MOTION, RETURN, TRANSITION
 
 
@@ -35,13 +36,13 @@ _PLAIN = {law: Decision(law) for law in (MOTION, TRANSITION, CONSTRAINED)}
 class Supervisor:
     """One decision per tick from the plan's phase and the force the servo read."""
 
-    def __init__(self, cfg: dict) -> None:
-        s = cfg["servo"]
-        self.direct = s["control"] == "direct"
-        self.direct_at_impact = s["direct_switch"] == "impact"
-        self.impact_N = s["impact_threshold_N"]
-        self.stable_N = s["stable_contact_N"]
-        self.stable_ticks = max(1, int(math.ceil(s["stable_contact_s"] / s["period_s"] - 1e-9)))
+    def __init__(self, cfg: RigConfig) -> None:
+        s = cfg.servo
+        self.direct = s.control == "direct"
+        self.direct_at_impact = s.direct_switch == "impact"
+        self.impact_N = s.impact_threshold_N
+        self.stable_N = s.stable_contact_N
+        self.stable_ticks = max(1, int(math.ceil(s.stable_contact_s / s.period_s - 1e-9)))
         self.law = MOTION
         self.cycle = -1
         self._above = 0

@@ -17,6 +17,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from shared.config import RigConfig
+
 
 class ArmParams(NamedTuple):
     """Everything the arm's dynamics need, flat, so numba can take it as one argument."""
@@ -35,13 +37,13 @@ class ArmParams(NamedTuple):
     tau_max2: float
 
 
-def arm_params(cfg: dict) -> ArmParams:
+def arm_params(cfg: RigConfig) -> ArmParams:
     """Build the arm's parameters from a validated config."""
-    a, f, m = cfg["plant"]["arm"], cfg["plant"]["friction"], cfg["plant"]["motor"]
+    a, f, m = cfg.plant.arm, cfg.plant.friction, cfg.plant.motor
     return ArmParams(
-        a["p1"], a["p2"], a["p3"], a["l1"], a["l2"],
-        f["viscous"][0], f["viscous"][1], f["coulomb"][0], f["coulomb"][1],
-        f["smoothing_rad_s"], m["torque_limit"][0], m["torque_limit"][1],
+        a.p1, a.p2, a.p3, a.l1, a.l2,
+        f.viscous[0], f.viscous[1], f.coulomb[0], f.coulomb[1],
+        f.smoothing_rad_s, m.torque_limit[0], m.torque_limit[1],
     )
 
 

@@ -1,19 +1,23 @@
-"""One schema for every rig config: the defaults file declares the keys and their types,
-this module adds the ranges. Loading is strict, so a typo in a key or a unit never runs
-silently with a default in its place."""
+"""Reading a rig config: files and --set values laid over the defaults of
+shared/config_model.py, into a RigConfig. Loading is strict, so a typo in a key or a unit
+never runs silently with a default in its place, and every error is one line naming the
+file (or flag) and the key."""
 
 from __future__ import annotations
 
 import copy
-import math
+import re
 import tomllib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from pydantic import ValidationError
 
-from shared.inject import InjectError, parse_injection
+from shared.config_model import RigConfig
+
+__all__ = ["CONFIG_DIR", "DEFAULTS_FILE", "ConfigError", "RigConfig", "config_from_log",
+           "json_schema", "layer", "load_config", "run_config", "parse_toml", "read_text_bounded"]
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "config"
 DEFAULTS_FILE = CONFIG_DIR / "rig.toml"
@@ -82,148 +86,6 @@ def read_text_bounded(path: Path, what: str = "config file") -> str:
     return data.decode()
 
 
-# Ranges: key -> (low, high, low_inclusive). None means unbounded. Lists are checked
-# element by element.
-_RANGES: dict[str, tuple[float | None, float | None, bool]] = {
-    "plant.arm.p1": (0.0, None, False),
-    "plant.arm.p2": (0.0, None, False),
-    "plant.arm.p3": (0.0, None, True),
-    "plant.arm.l1": (0.0, None, False),
-    "plant.arm.l2": (0.0, None, False),
-    "plant.friction.viscous": (0.0, None, True),
-    "plant.friction.coulomb": (0.0, None, True),
-    "plant.friction.smoothing_rad_s": (0.0, None, False),
-    "plant.motor.torque_limit": (0.0, None, False),
-    "plant.motor.speed_limit_rev_s": (0.0, None, False),
-    "plant.resolver.counts_per_rev": (1, None, True),
-    "plant.integration.step_s": (1e-7, 1e-3, True),
-    "plant.wall.alpha_rad": (-1.0, 1.0, True),
-    "plant.wall.d_believed_m": (0.0, None, False),
-    "plant.wall.zeta_m": (0.0, 0.05, True),
-    "plant.cylinder.radius_m": (0.0, None, False),
-    "plant.contact.stiffness": (0.0, None, False),
-    "plant.contact.exponent": (1.0, 2.0, True),
-    "plant.contact.damping_s_per_m": (0.0, None, True),
-    "plant.contact.loss_gap_m": (0.0, None, True),
-    "plant.contact.slip_smoothing_m_s": (0.0, None, False),
-    "plant.surface_finish.burr_height_m": (0.0, 1e-3, True),
-    "plant.surface_finish.burr_width_m": (0.0, None, False),
-    "plant.surface_finish.burr_spacing_m": (0.0, None, False),
-    "plant.surface_finish.burr_span_m": (0.0, None, True),
-    "plant.tool.finishing_mode": (0, 2, True),
-    "plant.tool.friction_coefficient": (0.0, 2.0, True),
-    "plant.tool.grinding_coefficient_mode1": (0.0, 5.0, True),
-    "plant.tool.grinding_coefficient_mode2": (0.0, 5.0, True),
-    "plant.tool.speed_rpm": (0.0, 60000.0, True),
-    "plant.tool.stall_force_N": (0.0, None, False),
-    "plant.tool.unbalance_N": (0.0, None, True),
-    "plant.tool.unbalance_2x_N": (0.0, None, True),
-    "plant.tool.bearing_runout_m": (0.0, 1e-4, True),
-    "plant.tool.bearing_freq_hz": (0.0, None, True),
-    "plant.tool.mount_mass_kg": (0.0, 1.5, True),
-    "plant.tool.mount_stiffness_N_m": (0.0, None, False),
-    "plant.tool.mount_damping_N_s_m": (0.0, None, True),
-    "plant.sensor.tip_offset_m": (0.0, None, True),
-    "plant.sensor.tool_weight_N": (0.0, None, True),
-    "plant.sensor.analog_cutoff_hz": (1.0, None, True),
-    "plant.sensor.noise_v": (0.0, None, True),
-    "plant.sensor.adc_bits": (4, 24, True),
-    "plant.sensor.adc_range_v": (0.0, None, False),
-    "plant.sensor.warmup_time_constant_s": (0.0, None, False),
-    "task.cycles": (1, 1000, True),
-    "task.force_N": (0.0, 150.0, True),
-    "task.torque_margin": (0.0, 1.0, False),
-    "task.min_sin_q2": (0.0, 1.0, True),
-    "task.wall.speed_low_mps": (0.0, 1.0, False),
-    "task.wall.speed_high_mps": (0.0, 1.0, False),
-    "task.wall.high_speed_time_scale": (0.0, 10.0, False),
-    "task.wall.segment_times_s": (0.0, 100.0, False),
-    "task.wall.standoff_m": (0.0, 0.2, False),
-    "task.wall.preload_depth_m": (0.0, 0.02, True),
-    "task.wall.preload_s": (0.0, 10.0, False),
-    "task.cylinder.preload_depth_m": (0.0, 0.02, True),
-    "task.cylinder.preload_s": (0.0, 10.0, False),
-    "task.cylinder.speed_low_mps": (0.0, 1.0, False),
-    "task.cylinder.speed_high_mps": (0.0, 1.0, False),
-    "task.cylinder.high_speed_time_scale": (0.0, 10.0, False),
-    "task.cylinder.segment_times_s": (0.0, 100.0, False),
-    "task.cylinder.standoff_m": (0.0, 0.2, False),
-    "task.free1.move_s": (0.0, 100.0, False),
-    "task.free1.hold_s": (0.0, 100.0, True),
-    "task.free2.radius_m": (0.0, 1.0, False),
-    "task.free2.period_s": (0.0, 100.0, False),
-    "mode.number": (1, 5, True),
-    "servo.period_s": (1e-4, 0.1, True),
-    "servo.compute_time_s": (0.0, 0.1, False),
-    "servo.fv": (0.0, None, True),
-    "servo.lambda_p": (0.0, None, True),
-    "servo.adaptation_gain": (0.0, None, True),
-    "servo.beta0": (0.0, None, True),
-    "servo.lambda_tn": (0.0, None, True),
-    "servo.sign_boundary_rad_s": (0.0, 10.0, True),
-    "servo.impact_threshold_N": (0.0, None, False),
-    "servo.stable_contact_N": (0.0, None, True),
-    "servo.transition_depth_m": (0.0, 0.02, True),
-    "servo.stable_contact_s": (0.0, 10.0, True),
-    "servo.force_integral_gain": (0.0, None, True),
-    "servo.xi0": (0.0, 5.0, True),
-    "servo.gamma_f": (0.0, None, True),
-    "servo.velocity_lsb_rad_s": (0.0, 1.0, True),
-    "servo.saturation_trip_s": (0.0, 10.0, False),
-    "servo.safe_stop_hold_s": (0.0, 10.0, True),
-    "servo.stale_field_s": (0.0, 10.0, False),
-    "force_dsp.rate_hz": (1.0, 20000.0, True),
-    "force_dsp.block_length": (1, 1024, True),
-    "force_dsp.compute_time_s": (0.0, 0.01, True),
-    "force_dsp.bias_samples": (1, 100000, True),
-    "force_dsp.phase_s": (0.0, 1.0, True),
-    "force_dsp.safety_limit_N": (0.0, None, False),
-    "host.poll_period_s": (1e-6, 0.1, True),
-    "host.forward_time_s": (0.0, 0.1, True),
-    "host.filter_length": (1, 1024, True),
-    "host.contact_threshold_N": (0.0, None, False),
-    "impact.cut_distance_m": (0.0, 0.05, False),
-    "impact.window_s": (0.0, 10.0, False),
-    "impact.friction_coefficient": (0.0, 2.0, True),
-    "impact.speeds_mps": (0.0, 2.0, False),
-    "impact.angles_deg": (0.0, 90.0, False),
-    "run.seed": (0, 2**63 - 1, True),
-    # below the 60 s a processor waits for a peer (shared.process.WAIT_S), which would
-    # otherwise give up first and be blamed for the hang
-    "run.watchdog_s": (0.0, 50.0, False),
-    "run.dsp_watchdog_s": (0.0, 50.0, False),
-    "run.duration_s": (0.0, None, True),
-    "wall.plant_chunk_s": (1e-6, 0.1, True),
-    "wall.spin_s": (0.0, 0.01, True),
-    "wall.start_delay_s": (0.0, 10.0, True),
-}
-
-_CHOICES: dict[str, frozenset[str]] = {
-    "plant.contact.surface": frozenset({"wall", "cylinder", "none"}),
-    "run.clock": frozenset({"virtual", "wall", "inline"}),
-    "task.kind": frozenset({"wall", "cylinder", "free-motion-1", "free-motion-2"}),
-    "task.speed": frozenset({"low", "high"}),
-    "task.elbow": frozenset({"up", "down"}),
-    "servo.control": frozenset({"transition", "direct"}),
-    "servo.direct_switch": frozenset({"planned", "impact"}),
-    "servo.motion_law": frozenset({"adaptive", "computed-torque"}),
-    "servo.tangential_model": frozenset({"against", "along"}),
-    "impact.elbows": frozenset({"up", "down"}),
-}
-
-# Keys that name a plug-in class by import path "module.path:Name" (shared/plugins.py), or
-# one of the built-in names listed there. The form is checked here; the import, at start-up.
-_PLUGIN_KEYS = frozenset({"servo.law", "force_dsp.filter", "host.filter"})
-# Tables whose keys the plug-in named beside them declares (its Params), checked at start-up.
-_FREE_TABLES = frozenset({"servo.law_params", "force_dsp.filter_params", "host.filter_params"})
-
-# Lists whose length the user chooses; every other list keeps the default's length.
-_FREE_LENGTH = frozenset({"impact.speeds_mps", "impact.angles_deg", "impact.elbows",
-                          "inject.events"})
-# Free-length lists that may be empty, with the type of their items.
-_MAY_BE_EMPTY = {"inject.events": ""}
-
-
 def _read_toml(path: Path) -> dict[str, Any]:
     try:
         return parse_toml(read_text_bounded(path), str(path))
@@ -264,132 +126,6 @@ def _got(v: Any) -> str:
     return f"{_type_name(v)} {text}" if len(text) <= 40 else _type_name(v)
 
 
-def _coerce_scalar(where: str, key: str, default: Any, value: Any) -> Any:
-    """Check one scalar against its default's type; ints are accepted for floats."""
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}{key}: expected a boolean, got {_got(value)}")
-        return value
-    if isinstance(default, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}{key}: expected an integer, got {_got(value)}")
-        return value
-    if isinstance(default, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}{key}: expected a number, got {_got(value)}")
-        try:
-            value = float(value)
-        except OverflowError:
-            raise ConfigError(f"{where}{key}: {value} is too large for a number") from None
-        if not math.isfinite(value):
-            raise ConfigError(f"{where}{key}: must be finite, got {value}")
-        return value
-    if isinstance(default, str):
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}{key}: expected a string, got {_got(value)}")
-        return value
-    raise ConfigError(f"{where}{key}: unsupported default type")  # pragma: no cover
-
-
-def _check_plugin(where: str, key: str, value: str) -> None:
-    from shared.plugins import BUILTIN_FILTERS, is_import_path
-
-    names = BUILTIN_FILTERS.get(key.split(".")[0], {}) if key != "servo.law" else {}
-    if value in names or is_import_path(value):
-        return
-    choices = (", ".join(sorted(names)) + " or ") if names else ""
-    raise ConfigError(f"{where}{key}: expected {choices}an import path 'module.path:Name', "
-                      f"got {value!r}")
-
-
-def _free_value(where: str, key: str, value: Any) -> Any:
-    """A value of a plug-in's parameter table: a TOML scalar or a list of them."""
-    if isinstance(value, list):
-        return [_free_value(where, f"{key}[{i}]", v) for i, v in enumerate(value)]
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ConfigError(f"{where}{key}: must be finite, got {value}")
-    if not isinstance(value, (bool, int, float, str)):
-        raise ConfigError(f"{where}{key}: expected a number, boolean, string or list, got "
-                          f"{_got(value)}")
-    return value
-
-
-def _check_range(where: str, key: str, value: Any) -> None:
-    if key in _PLUGIN_KEYS:
-        _check_plugin(where, key, value)
-    if key == "inject.events":
-        for text in value:
-            try:
-                parse_injection(text, f"{where}{key}:")
-            except InjectError as e:
-                raise ConfigError(str(e)) from None
-    if key in _CHOICES:
-        items = value if isinstance(value, list) else [value]
-        for item in items:
-            if item not in _CHOICES[key]:
-                valid = ", ".join(sorted(_CHOICES[key]))
-                raise ConfigError(f"{where}{key}: {item!r} is not one of {valid}")
-    if key not in _RANGES:
-        return
-    lo, hi, lo_inclusive = _RANGES[key]
-    items = _flatten(value) if isinstance(value, list) else [value]
-    for item in items:
-        if lo is not None and (item < lo or (item == lo and not lo_inclusive)):
-            rel = ">=" if lo_inclusive else ">"
-            raise ConfigError(f"{where}{key}: must be {rel} {lo}, got {item}")
-        if hi is not None and item > hi:
-            raise ConfigError(f"{where}{key}: must be <= {hi}, got {item}")
-
-
-def _flatten(value: list[Any]) -> Iterable[Any]:
-    for v in value:
-        if isinstance(v, list):
-            yield from _flatten(v)
-        else:
-            yield v
-
-
-def _coerce(where: str, key: str, default: Any, value: Any) -> Any:
-    if isinstance(default, list):
-        if not isinstance(value, list):
-            raise ConfigError(f"{where}{key}: expected a list, got {_got(value)}")
-        if key in _FREE_LENGTH:
-            if not value and key not in _MAY_BE_EMPTY:
-                raise ConfigError(f"{where}{key}: must not be empty")
-            proto = _MAY_BE_EMPTY[key] if key in _MAY_BE_EMPTY else default[0]
-            out = [_coerce(where, f"{key}[{i}]", proto, v) for i, v in enumerate(value)]
-        else:
-            if len(value) != len(default):
-                raise ConfigError(
-                    f"{where}{key}: expected {len(default)} items, got {len(value)}"
-                )
-            out = [_coerce(where, f"{key}[{i}]", d, v) for i, (d, v) in
-                   enumerate(zip(default, value, strict=True))]
-        return out
-    if isinstance(default, dict):  # pragma: no cover - tables are merged, not coerced
-        raise ConfigError(f"{where}{key}: expected a table")
-    return _coerce_scalar(where, key, default, value)
-
-
-def _merge(where: str, base: dict[str, Any], update: Mapping[str, Any], prefix: str) -> None:
-    for k, v in update.items():
-        key = f"{prefix}{k}"
-        if k not in base:
-            raise ConfigError(f"{where}{key}: unknown key")
-        if isinstance(base[k], dict):
-            if not isinstance(v, dict):
-                raise ConfigError(f"{where}{key}: expected a table, got {_got(v)}")
-            if key in _FREE_TABLES:
-                for name, item in v.items():
-                    base[k][name] = _free_value(where, f"{key}.{name}", item)
-                continue
-            _merge(where, base[k], v, f"{key}.")
-        else:
-            value = _coerce(where, key, base[k], v)
-            _check_range(where, key, value)
-            base[k] = value
-
-
 def _parse_override(item: str) -> tuple[str, Any]:
     if len(item) > MAX_SET_BYTES:
         raise ConfigError(f"--set {item[:40]}...: longer than {MAX_SET_BYTES >> 10} KiB")
@@ -418,166 +154,218 @@ def _nest(key: str, value: Any) -> dict[str, Any]:
     return out
 
 
-_DEFAULTS_CACHE: dict[str, Any] | None = None
-
-
-def defaults() -> dict[str, Any]:
-    """The validated default rig (a fresh copy each call)."""
-    global _DEFAULTS_CACHE
-    if _DEFAULTS_CACHE is None:
-        raw = _read_toml(DEFAULTS_FILE)
-        # The defaults validate against their own ranges too.
-        checked = copy.deepcopy(raw)
-        _merge(f"{DEFAULTS_FILE}: ", checked, raw, "")
-        _DEFAULTS_CACHE = checked
-    return copy.deepcopy(_DEFAULTS_CACHE)
-
-
-def load_config(
-    files: Iterable[str | Path] = (), overrides: Iterable[str] = (),
-    flags: Iterable[tuple[str, str]] = (),
-) -> dict[str, Any]:
-    """Defaults, then each file in order, then each (flag, ``key=value``) of flags (a
-    command-line flag that sets a key: its errors name the flag the user typed), then
-    each ``key=value`` override; then the checks that span several keys."""
-    cfg = defaults()
-    for f in files:
-        path = Path(f)
-        _merge(f"{path}: ", cfg, _read_toml(path), "")
-    for flag, item in flags:
-        key, value = _parse_override(item)
-        _merge(f"{flag}: ", cfg, _nest(key, value), "")
-    for item in overrides:
-        key, value = _parse_override(item)
-        _merge("--set ", cfg, _nest(key, value), "")
-    _check_together(cfg)
-    return cfg
-
-
-def _check_together(cfg: dict[str, Any]) -> None:
-    """Values each in range that cannot work together: caught here, by name, rather than
-    as a fault (or a silently different run) once the processes are up."""
-    limits = cfg["servo"]["joint_limits_rad"]
-    for j, (lo, hi) in enumerate(limits):
-        if not lo < hi:
-            raise ConfigError(f"servo.joint_limits_rad[{j}]: the lower limit {lo} must be "
-                              f"below the upper {hi}")
-    task, contact = cfg["task"], cfg["plant"]["contact"]
-    kind, surface = task["kind"], contact["surface"]
-    if kind == "free-motion-1":
-        for name in ("home_rad", "target_rad"):
-            for j, q in enumerate(task["free1"][name]):
-                lo, hi = limits[j]
-                if not lo < q < hi:
-                    raise ConfigError(
-                        f"task.free1.{name}[{j}] = {q} rad is past joint {j + 1}'s limit "
-                        f"switches (servo.joint_limits_rad[{j}] = [{lo}, {hi}])")
-    # the planner follows plant.contact.surface: without it a cylinder task is a wall run
-    if kind == "cylinder" and surface != "cylinder":
-        raise ConfigError("task.kind = 'cylinder' needs plant.contact.surface = 'cylinder' "
-                          f"(the plan follows that surface), got {surface!r}")
-    if "cylinder" in (kind, surface):
-        c, r = cfg["plant"]["cylinder"]["center_m"], cfg["plant"]["cylinder"]["radius_m"]
-        if math.hypot(c[0], c[1]) <= r:
-            raise ConfigError(f"plant.cylinder: the cylinder (centre {c} m, radius {r} m) "
-                              "encloses the arm's base axis; the robot works outside it")
-    if kind in ("wall", "cylinder"):
-        # A-B holds the preload ramp and then the pressing: with one tick the second part
-        # would last zero ticks and the planner's quintic would divide by zero
-        group = "cylinder" if surface == "cylinder" else "wall"
-        g = task[group]
-        scale = 1.0 if task["speed"] == "low" else g["high_speed_time_scale"]
-        t_ab, period = g["segment_times_s"][2] * scale, cfg["servo"]["period_s"]
-        if t_ab < 2 * period:
-            raise ConfigError(
-                f"task.{group}.segment_times_s[2]: the contact segment A-B lasts {t_ab:g} s "
-                f"at {task['speed']} speed, under two servo periods ({2 * period:g} s)")
-    if np.linalg.cond(np.array(cfg["plant"]["sensor"]["calibration"])) > 1e12:
-        raise ConfigError("plant.sensor.calibration: the matrix is singular (the plant "
-                          "inverts it to turn the wrench into gauge volts)")
-
-
-def _descriptions() -> dict[str, str]:
-    """Each key's doc: the comment lines just above it in the defaults file (and a comment
-    at the end of its line), which is where config/rig.toml documents every key."""
-    out: dict[str, str] = {}
-    table, notes = "", []
-    for raw in DEFAULTS_FILE.read_text().splitlines():
-        line = raw.strip()
-        if line.startswith("#"):
-            notes.append(line.lstrip("#").strip())
-        elif line.startswith("["):
-            table, notes = line.strip("[] "), []
-        elif "=" in line and not line.startswith(("[", "]", '"')) and line[0].isalpha():
-            name = line.split("=", 1)[0].strip()
-            tail = line.split("#", 1)[1].strip() if " #" in line else ""
-            text = " ".join([*notes, tail]).strip()
-            if text:
-                out[f"{table}.{name}" if table else name] = text
-            notes = []
-        elif not line:
-            notes = []
+def _where_key(loc: tuple[Any, ...]) -> str:
+    """A pydantic error location as the config's dotted key: ('servo', 'fv', 1) is
+    servo.fv[1]."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
     return out
 
 
-def _value_schema(key: str, default: Any) -> dict[str, Any]:
-    """The JSON Schema of one key's value, from its default and the checks above."""
-    if isinstance(default, list):
-        proto = _MAY_BE_EMPTY.get(key, default[0] if default else "")
-        if key in _FREE_LENGTH:
-            s: dict[str, Any] = {"type": "array", "items": _value_schema(key, proto)}
-            if key not in _MAY_BE_EMPTY:
-                s["minItems"] = 1
-            return s
-        return {"type": "array", "prefixItems": [_value_schema(key, d) for d in default],
-                "minItems": len(default), "maxItems": len(default)}
-    if isinstance(default, bool):
-        s = {"type": "boolean"}
-    elif isinstance(default, int):
-        s = {"type": "integer"}
-    elif isinstance(default, float):
-        s = {"type": "number"}
-    else:
-        s = {"type": "string"}
-    if key in _CHOICES:
-        s["enum"] = sorted(_CHOICES[key])
-    if key in _PLUGIN_KEYS:
-        # a built-in name or an import path 'module.path:Name' (checked at start-up)
-        s["pattern"] = r"^([A-Za-z_][\w]*(\.[A-Za-z_][\w]*)*:[A-Za-z_][\w]*|[a-z]+)$"
-    if key in _RANGES and s["type"] in ("integer", "number"):
-        lo, hi, lo_inclusive = _RANGES[key]
-        if lo is not None:
-            s["minimum" if lo_inclusive else "exclusiveMinimum"] = lo
-        if hi is not None:
-            s["maximum"] = hi
-    return s
+_TYPES = {"float_type": "a number", "int_type": "an integer", "bool_type": "a boolean",
+          "string_type": "a string", "list_type": "a list", "model_type": "a table",
+          "model_attributes_type": "a table", "dict_type": "a table"}
+_BOUNDS = {"greater_than_equal": (">=", "ge"), "greater_than": (">", "gt"),
+           "less_than_equal": ("<=", "le"), "less_than": ("<", "lt")}
+
+
+def _wording(error: Mapping[str, Any]) -> str:
+    """What is wrong with one value, in the words of the one-line error contract."""
+    kind, value, ctx = error["type"], error.get("input"), error.get("ctx") or {}
+    if kind == "extra_forbidden":
+        return "unknown key"
+    if kind == "float_type" and isinstance(value, int) and not isinstance(value, bool):
+        return f"{value} is too large for a number"
+    if kind in _TYPES:
+        return f"expected {_TYPES[kind]}, got {_got(value)}"
+    if kind == "finite_number":
+        return f"must be finite, got {value}"
+    if kind in _BOUNDS:
+        rel, name = _BOUNDS[kind]
+        if isinstance(ctx[name], float) and isinstance(value, int):
+            value = float(value)  # a number key: the int given is read as a float
+        return f"must be {rel} {ctx[name]}, got {value}"
+    if kind == "too_short" and ctx.get("actual_length") == 0 and ctx.get("min_length") == 1:
+        return "must not be empty"
+    if kind in ("too_short", "too_long"):
+        want = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+        return f"expected {want} items, got {ctx.get('actual_length')}"
+    if kind == "literal_error":
+        valid = ", ".join(sorted(re.findall(r"'([^']*)'", ctx.get("expected", ""))))
+        return f"{value!r} is not one of {valid}"
+    if kind == "value_error" and "error" in ctx:
+        return str(ctx["error"])
+    return str(error.get("msg", kind))
+
+
+def _fixed_length_lists() -> frozenset[str]:
+    """The dotted keys of the lists whose length is declared (the rest the user chooses)."""
+    out: set[str] = set()
+
+    def walk(model: type[Any], prefix: str) -> None:
+        for name, f in model.model_fields.items():
+            sub = f.annotation
+            if isinstance(sub, type) and issubclass(sub, RigConfig.__mro__[1]):
+                walk(sub, f"{prefix}{name}.")
+            elif any(type(m).__name__ == "MaxLen" for m in f.metadata):
+                out.add(f"{prefix}{name}")
+
+    walk(RigConfig, "")
+    return frozenset(out)
+
+
+_FIXED_LENGTH = _fixed_length_lists()
+
+
+def _wrong_length(data: Any, loc: tuple[Any, ...]) -> str | None:
+    """The error of a fixed-length list on loc's path whose length is wrong: it comes
+    before any error in its items (pydantic reports the items first)."""
+    node, default = data, RigConfig().model_dump()
+    for i, part in enumerate(loc):
+        if (isinstance(node, list) and isinstance(default, list) and len(node) != len(default)
+                and _where_key(tuple(p for p in loc[:i] if isinstance(p, str))) in _FIXED_LENGTH):
+            return f"{_where_key(loc[:i])}: expected {len(default)} items, got {len(node)}"
+        try:
+            node, default = node[part], default[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return None
+
+
+def _config_error(e: ValidationError, where: str, data: Any) -> ConfigError:
+    """The first of a ValidationError's errors as one line: where (the file or flag), the
+    key and what is wrong. A check across keys (at the model's root) names its keys; a
+    range or a choice names the list, not the item."""
+    error = e.errors(include_url=False)[0]
+    loc = tuple(error["loc"])
+    length = _wrong_length(data, loc)
+    if length is not None:
+        return ConfigError(f"{where}{length}")
+    if error["type"] in _BOUNDS or error["type"] == "literal_error":
+        loc = tuple(p for p in loc if isinstance(p, str))
+    key = _where_key(loc)
+    if not key:
+        return ConfigError(_wording(error))
+    return ConfigError(f"{where}{key}: {_wording(error)}")
+
+
+def _validate(data: Mapping[str, Any], where: str, *, whole: bool) -> RigConfig:
+    try:
+        return RigConfig.model_validate(data, context={"layer": not whole})
+    except ValidationError as e:
+        raise _config_error(e, where, data) from None
+
+
+def _lay(base: dict[str, Any], update: Mapping[str, Any]) -> None:
+    """update's values over base's, table by table (a plug-in's parameter table too)."""
+    for k, v in update.items():
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            _lay(base[k], v)
+        else:
+            base[k] = v
+
+
+def layer(base: RigConfig | None = None, files: Iterable[str | Path] = (),
+          overrides: Iterable[str] = (), flags: Iterable[tuple[str, str]] = (),
+          values: Mapping[str, Any] | None = None, where: str = "") -> RigConfig:
+    """The one way a config is made: base (the defaults if None), then each TOML file in
+    order, then each (flag, ``key=value``) of flags (a command-line flag that sets a key:
+    its errors name the flag the user typed), then each ``key=value`` override, then
+    values (dotted key -> Python value, errors prefixed by where); then the checks that
+    span several keys. Each layer is validated on its own, so an error names the layer
+    that made it."""
+    layers: list[tuple[str, dict[str, Any]]] = []
+    for f in files:
+        path = Path(f)
+        layers.append((f"{path}: ", _read_toml(path)))
+    for flag, item in flags:
+        layers.append((f"{flag}: ", _nest(*_parse_override(item))))
+    for item in overrides:
+        layers.append(("--set ", _nest(*_parse_override(item))))
+    for k, v in (values or {}).items():
+        layers.append((where, _nest(k, v)))
+    data = base.model_dump() if base is not None else {}
+    for where_, raw in layers:
+        checked = _validate(raw, where_, whole=False)
+        _lay(data, checked.model_dump(exclude_unset=True))
+    return _validate(data, "", whole=True)
+
+
+def load_config(files: Iterable[str | Path] = (), overrides: Iterable[str] = (),
+                flags: Iterable[tuple[str, str]] = ()) -> RigConfig:
+    """The defaults with files, flags and overrides laid over them (see layer)."""
+    return layer(None, files, overrides, flags)
+
+
+def run_config(experiment: str | None = None, mode: int | None = None,
+               files: Iterable[str | Path] = (), flags: Iterable[tuple[str, str]] = (),
+               overrides: Iterable[str] = ()) -> RigConfig:
+    """The config of a run, layered as every `rig` command layers it (rig run and config
+    show, sweeps, benches): defaults < the named experiment (config/experiments) < the
+    mode (config/modes) < files < flags < overrides. Experiment and mode are taken by
+    name only, so "../rig" cannot reach a file outside those folders."""
+    layers: list[Path] = []
+    if experiment is not None:
+        known = sorted(p.stem for p in (CONFIG_DIR / "experiments").glob("*.toml"))
+        if experiment not in known:
+            raise ConfigError(f"experiment: unknown experiment {experiment!r}; valid: "
+                              + ", ".join(known))
+        layers.append(CONFIG_DIR / "experiments" / f"{experiment}.toml")
+    if mode is not None:
+        modes = sorted(int(p.stem[4:]) for p in (CONFIG_DIR / "modes").glob("mode*.toml")
+                       if p.stem[4:].isdigit())
+        if isinstance(mode, bool) or mode not in modes:
+            raise ConfigError(f"mode: unknown mode {mode!r}; valid: "
+                              + ", ".join(map(str, modes)))
+        layers.append(CONFIG_DIR / "modes" / f"mode{mode}.toml")
+    return layer(None, [*layers, *files], overrides, flags)
+
+
+def config_from_log(stored: Mapping[str, Any]) -> tuple[RigConfig, list[str]]:
+    """The typed config of a recorded run from the plain data its log stores (rig.recorder
+    writes cfg.model_dump()), and the keys it had to leave out. Read leniently, so a log
+    written by an older rig still opens: a key added since takes its default, and a key
+    since renamed or dropped (or a value no longer in range) is left out, its default in
+    its place, and named in the list. The checks across keys are not made again (the run
+    passed them when it ran)."""
+    data = copy.deepcopy(dict(stored))
+    dropped: list[str] = []
+    while True:
+        try:
+            return RigConfig.model_validate(data, context={"layer": True}), dropped
+        except ValidationError as e:
+            loc = [p for p in e.errors(include_url=False)[0]["loc"] if isinstance(p, str)]
+        node = data
+        for part in loc[:-1]:
+            node = node.get(part) if isinstance(node, dict) else None
+        if not loc or not isinstance(node, dict) or loc[-1] not in node:
+            raise ConfigError(f"the log's config cannot be read: {'.'.join(loc)}")
+        del node[loc[-1]]
+        dropped.append(".".join(loc))
+
+
+def _inline_refs(node: Any, defs: Mapping[str, Any]) -> Any:
+    """node with every "$ref" to defs replaced by the definition (each table is one key
+    of the file, so the schema reads as the file does)."""
+    if isinstance(node, dict):
+        if "$ref" in node:
+            target = dict(defs[node["$ref"].rsplit("/", 1)[-1]])
+            extra = {k: v for k, v in node.items() if k != "$ref"}
+            return _inline_refs({**target, **extra}, defs)
+        return {k: _inline_refs(v, defs) for k, v in node.items()}
+    if isinstance(node, list):
+        return [_inline_refs(v, defs) for v in node]
+    return node
 
 
 def json_schema() -> dict[str, Any]:
-    """A JSON Schema (2020-12) of a rig config file: every key of the defaults, optional
-    (a file lays itself over the defaults), with its type, range, choices and the doc
-    comment config/rig.toml gives it; unknown keys are refused, as load_config refuses
-    them. Checks that span several keys (_check_together) are load_config's alone."""
-    docs = _descriptions()
-
-    def table(node: dict[str, Any], prefix: str) -> dict[str, Any]:
-        props: dict[str, Any] = {}
-        for k, v in node.items():
-            key = f"{prefix}{k}"
-            if isinstance(v, dict):
-                if key in _FREE_TABLES:
-                    props[k] = {"type": "object", "description": "the plug-in's own "
-                                "parameters (its Params), checked at start-up"}
-                else:
-                    props[k] = table(v, f"{key}.")
-            else:
-                props[k] = _value_schema(key, v)
-                props[k]["default"] = v
-            if key in docs:
-                props[k]["description"] = docs[key]
-        return {"type": "object", "properties": props, "additionalProperties": False}
-
-    schema = table(defaults(), "")
+    """A JSON Schema (2020-12) of a rig config file, from RigConfig: every key optional (a
+    file lays itself over the defaults), with its type, default, range, choices, unit and
+    doc; unknown keys are refused, as load_config refuses them. Checks that span several
+    keys (RigConfig._check_together) and the import of a plug-in are the loader's alone."""
+    raw = RigConfig.model_json_schema()
+    schema = _inline_refs({k: v for k, v in raw.items() if k != "$defs"}, raw.get("$defs", {}))
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"
     schema["title"] = "dpram-rig config (config/rig.toml and files laid over it)"
     return schema

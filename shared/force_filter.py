@@ -13,13 +13,13 @@ on the clock and must not change the result) and returns what it outputs after t
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numba import njit
 
+from shared.config import RigConfig
 from shared.plugins import PluginError, filter_path, load_class, make_params
 
 FORCE_DSP, HOST = "force_dsp", "host"
@@ -37,7 +37,7 @@ class FilterSetup:
                                # the host (the built-in averages' n)
     contact_threshold_N: float  # host.contact_threshold_N (mode 5's window collapse)
     params: Any                # the filter's Params from its filter_params table (None: none)
-    cfg: Mapping[str, Any]     # the run's resolved config (read, do not change)
+    cfg: RigConfig     # the run's resolved config (read, do not change)
 
 
 class ForceSamples(NamedTuple):
@@ -91,34 +91,34 @@ class ForceFilter(ABC):
         its state."""
 
 
-def sampling_rate_hz(cfg: Mapping[str, Any]) -> float:
+def sampling_rate_hz(cfg: RigConfig) -> float:
     """The force DSP's sampling rate: its own clock, or (mode 1) the servo's."""
-    d = cfg["force_dsp"]
-    return 1.0 / cfg["servo"]["period_s"] if d["sync_with_servo"] else d["rate_hz"]
+    d = cfg.force_dsp
+    return 1.0 / cfg.servo.period_s if d.sync_with_servo else d.rate_hz
 
 
-def make_filter(cfg: Mapping[str, Any], where: str) -> ForceFilter | None:
+def make_filter(cfg: RigConfig, where: str) -> ForceFilter | None:
     """The filter the config names for `where` ("force_dsp" or "host"), built; None for
     "none". Loads the class in the calling process."""
-    section = cfg[where]
+    section = getattr(cfg, where)
     key = f"{where}.filter"
-    path = filter_path(where, section["filter"])
+    path = filter_path(where, section.filter)
     if path is None:
         return None
     cls = load_class(key, path, ForceFilter)
     if getattr(cls, "where", None) != where:
-        raise PluginError(f"{key} = {section['filter']!r}: {cls.__name__} runs on "
+        raise PluginError(f"{key} = {section.filter!r}: {cls.__name__} runs on "
                           f"{getattr(cls, 'where', None)!r} (its `where`), not {where!r}")
-    params = make_params(cls, f"{where}.filter_params", section["filter_params"])
-    length = section["block_length"] if where == FORCE_DSP else section["filter_length"]
-    threshold = cfg["host"]["contact_threshold_N"]
+    params = make_params(cls, f"{where}.filter_params", section.filter_params)
+    length = section.block_length if where == FORCE_DSP else section.filter_length
+    threshold = cfg.host.contact_threshold_N
     setup = FilterSetup(path, where, sampling_rate_hz(cfg), length, threshold, params, cfg)
     try:
         return cls(setup)
     except PluginError:
         raise
     except Exception as e:  # noqa: BLE001 - whatever the filter's constructor raises
-        raise PluginError(f"{key} = {section['filter']!r}: building {cls.__name__} raised "
+        raise PluginError(f"{key} = {section.filter!r}: building {cls.__name__} raised "
                           f"{type(e).__name__}: {' '.join(str(e).split())}") from None
 
 

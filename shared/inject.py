@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.config import RigConfig
 from shared.records import FLAG_OVER_LIMIT
 
 PROCESSES = ("plant", "force_dsp", "host", "servo_dsp")
@@ -112,16 +113,16 @@ def parse_injection(text: str, source: str = "--inject") -> Injection:
     return Injection(process, name, at_s, seconds)
 
 
-def injections(cfg: dict, process: str) -> list[Injection]:
+def injections(cfg: RigConfig, process: str) -> list[Injection]:
     """process's injections from a validated config, earliest first."""
-    found = [parse_injection(t) for t in cfg["inject"]["events"]]
+    found = [parse_injection(t) for t in cfg.inject.events]
     return sorted((i for i in found if i.process == process), key=lambda i: i.at_s)
 
 
 class Injector:
     """One processor's injections, fired as its rig time passes them."""
 
-    def __init__(self, cfg: dict, process: str,
+    def __init__(self, cfg: RigConfig, process: str,
                  log: Callable[[str, int, dict], None] | None = None) -> None:
         self.pending = injections(cfg, process)
         self._next = self.pending[0].at_ns if self.pending else None

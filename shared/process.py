@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shared.config import RigConfig
 from shared.dpram import Doorbell, fence, remove
 from shared.pacing import Aborted, Pacer, tighten_timer_slack
 from shared.ports import PROCESSORS, Handles, PortError, after, consumers, port, waits, wakes
@@ -167,7 +168,7 @@ class RunSpec:
     """Everything a process main needs, handed over at start (picklable)."""
 
     names: dict[str, str]
-    cfg: dict
+    cfg: RigConfig
     table_rows: int
     n_ticks: int
     bells: dict[str, Doorbell]
@@ -323,7 +324,7 @@ class Peer:
         self._asleep = {r: self.reader(f"clock.asleep_{r}") for r in self._wake_names}
         self.beats = 0
         self._alive_at = 0
-        self.wall = spec.cfg["run"]["clock"] == "wall"
+        self.wall = spec.cfg.run.clock == "wall"
         self._trace = HandOffTrace.from_env(me, spec.n_ticks)
 
     def writer(self, name: str):  # noqa: ANN201 - a shared.dpram Register, Ring or Mailbox
@@ -377,7 +378,7 @@ class Peer:
         """Wall clock, called from a loop that runs faster than the servo: publish my
         progress (rig time in servo ticks) and beat, at most once a servo period."""
         if t_ns >= self._alive_at:
-            period = round(self.spec.cfg["servo"]["period_s"] * 1e9)
+            period = round(self.spec.cfg.servo.period_s * 1e9)
             self.publish(t_ns // period)
             self.beat()
             self._alive_at = t_ns + period
@@ -393,7 +394,7 @@ class Peer:
                 self._launcher_gone()
             return abort.get() != 0
 
-        return Pacer(start_ns, int(round(self.spec.cfg["wall"]["spin_s"] * 1e9)),
+        return Pacer(start_ns, int(round(self.spec.cfg.wall.spin_s * 1e9)),
                      aborted=aborted)
 
     def watermark(self, who: str) -> int:

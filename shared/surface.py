@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from shared.arm import jacobian
+from shared.config import RigConfig
 
 WALL = 0
 CYLINDER = 1
@@ -47,16 +48,16 @@ def cylinder(cx: float, cy: float, radius: float) -> Surface:
 _OUT_OF_REACH_M = 1.0e3
 
 
-def true_surface(cfg: dict) -> Surface:
+def true_surface(cfg: RigConfig) -> Surface:
     """The surface the plant's tip really meets (the wall at d - zeta)."""
-    p = cfg["plant"]
-    if p["contact"]["surface"] == "none":
+    p = cfg.plant
+    if p.contact.surface == "none":
         return wall(0.0, _OUT_OF_REACH_M)
-    if p["contact"]["surface"] == "wall":
-        w = p["wall"]
-        return wall(w["alpha_rad"], w["d_believed_m"] - w["zeta_m"])
-    c = p["cylinder"]
-    return cylinder(c["center_m"][0], c["center_m"][1], c["radius_m"])
+    if p.contact.surface == "wall":
+        w = p.wall
+        return wall(w.alpha_rad, w.d_believed_m - w.zeta_m)
+    c = p.cylinder
+    return cylinder(c.center_m[0], c.center_m[1], c.radius_m)
 
 
 @njit(cache=True)
@@ -96,15 +97,15 @@ def projections(
 class SurfaceCoords:
     """Believed-surface coordinates: arc s along t and stand-off u along the outward n."""
 
-    def __init__(self, cfg: dict) -> None:
-        p = cfg["plant"]
-        self.kind = p["contact"]["surface"]
+    def __init__(self, cfg: RigConfig) -> None:
+        p = cfg.plant
+        self.kind = p.contact.surface
         if self.kind == "cylinder":
-            self.c = np.array(p["cylinder"]["center_m"])
-            self.R = p["cylinder"]["radius_m"]
+            self.c = np.array(p.cylinder.center_m)
+            self.R = p.cylinder.radius_m
         else:
-            w = p["wall"]
-            al, d = w["alpha_rad"], w["d_believed_m"]
+            w = p.wall
+            al, d = w.alpha_rad, w.d_believed_m
             self.n = -np.array([math.cos(al), math.sin(al)])
             self.t = np.array([-math.sin(al), math.cos(al)])
             self.p0 = d * math.cos(al) * np.array([math.cos(al), math.sin(al)])

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from shared.config import load_config
+from shared.config import RigConfig, load_config
 from shared.jitcache import drop_stale
 
 
@@ -21,7 +21,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
 
 @pytest.fixture
-def cfg() -> dict:
+def cfg() -> RigConfig:
     return load_config()
 
 
@@ -33,7 +33,7 @@ def run_rig(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
     )
 
 
-def run_wall(cfg: dict, out_dir=None, progress=None):  # noqa: ANN001
+def run_wall(cfg: RigConfig, out_dir=None, progress=None):  # noqa: ANN001
     """run_processes under the wall clock; skips the test (with the rig's own words) when
     the run safe-stopped because this machine could not keep real time: the plant fell
     behind and the loop ran away on stale joints. That is the interlocks working on an

@@ -28,8 +28,8 @@ def test_run_writes_its_files_and_keeps_the_summary(made):
     r, out = made
     assert r.path == out and (out / "run.mcap").is_file()
     assert json.loads((out / "summary.json").read_text()) == r.summary
-    assert r.config["task"]["cycles"] == 2 and r.config["run"]["clock"] == "inline"
-    assert r.config["task"]["wall"]["high_speed_time_scale"] == 0.25
+    assert r.config.task.cycles == 2 and r.config.run.clock == "inline"
+    assert r.config.task.wall.high_speed_time_scale == 0.25
     assert r.summary["clock"] == "inline" and r.summary["peak_normal_force_N"] > 0
 
 
@@ -44,7 +44,7 @@ def test_frame_flattens_batches_with_times_in_seconds(made):
     assert list(truth.columns) == ["t_s", "q1", "q2", "qd1", "qd2", "f_n", "f_t", "pen"]
     assert truth["f_n"].max() == pytest.approx(r.summary["peak_normal_force_N"])
     tick = r.frame("/servo/tick")
-    assert len(tick) == round(r.summary["sim_time_s"] / r.config["servo"]["period_s"])
+    assert len(tick) == round(r.summary["sim_time_s"] / r.config.servo.period_s)
     # a tick without a force sample has sample_ns -1: no time, not -1 ns
     assert tick["sample_s"].isna().any() and (tick["sample_s"].dropna() >= 0).all()
     events = r.frame("/plant/events")

@@ -16,6 +16,7 @@ from shared.arm import (
     mass_matrix,
     regressor,
 )
+from shared.config import layer
 from shared.surface import frame, projections, wall
 
 BETA = np.array([3.162, 0.12, 0.18])
@@ -96,9 +97,10 @@ def test_jacobian_matches_finite_differences_and_ik_round_trips():
 
 
 def test_free_frictionless_arm_conserves_energy(cfg):
-    cfg["plant"]["friction"]["viscous"] = [0.0, 0.0]
-    cfg["plant"]["friction"]["coulomb"] = [0.0, 0.0]
-    cfg["plant"]["wall"]["d_believed_m"] = 5.0  # far out of reach: no contact
+    # far out of reach: no contact
+    cfg = layer(cfg, values={"plant.friction.viscous": [0.0, 0.0],
+                             "plant.friction.coulomb": [0.0, 0.0],
+                             "plant.wall.d_believed_m": 5.0})
     q0, qd0 = np.array([0.3, 1.2]), np.array([2.0, -3.0])
     plant = Plant(cfg, 1, q0, qd0)
     e0 = kinetic_energy(q0, qd0, BETA)

@@ -12,7 +12,7 @@ import pytest
 from rig import bench
 from rig.faults import RigFaultError
 from rig.summary import summarize
-from shared.config import CONFIG_DIR, load_config
+from shared.config import CONFIG_DIR, RigConfig, load_config
 from tests.conftest import run_rig
 
 MS = 1e-3
@@ -106,7 +106,7 @@ def test_bench_modes_at_several_force_rates_runs_modes_2_4_5_at_each():
                    (4, 3000.0), (5, 1000.0), (5, 3000.0)]
 
 
-def _inline(cfg: dict) -> tuple[dict, dict]:
+def _inline(cfg: RigConfig) -> tuple[dict, dict]:
     from rig.inline import run_inline
 
     return run_inline(cfg, None)

@@ -35,7 +35,7 @@ def test_every_shipped_config_validates(validator):
 
 def test_a_resolved_config_validates(validator):
     cfg = load_config([CONFIG_DIR / "modes" / "mode3.toml"], ["task.cycles=2"])
-    assert not list(validator.iter_errors(cfg))
+    assert not list(validator.iter_errors(cfg.model_dump()))
 
 
 @pytest.mark.parametrize("doc", [
@@ -68,7 +68,7 @@ def test_the_schema_refuses_what_the_loader_refuses(validator, tmp_path, doc):
 
 def test_keys_carry_their_defaults_and_docs():
     contact = json_schema()["properties"]["plant"]["properties"]["contact"]["properties"]
-    assert contact["stiffness"]["default"] == load_config()["plant"]["contact"]["stiffness"]
+    assert contact["stiffness"]["default"] == load_config().plant.contact.stiffness
     assert "penetration" in contact["loss_gap_m"]["description"]
 
 
@@ -77,7 +77,7 @@ def test_cli_schema_and_show():
     assert out.returncode == 0 and json.loads(out.stdout) == json_schema()
     out = run_rig("config", "show", "--mode", "3", "--set", "plant.contact.stiffness=2e6")
     assert out.returncode == 0
-    cfg = json.loads(out.stdout)
-    assert cfg["mode"]["number"] == 3 and cfg["plant"]["contact"]["stiffness"] == 2e6
+    shown = json.loads(out.stdout)  # plain JSON, as the log stores it
+    assert shown["mode"]["number"] == 3 and shown["plant"]["contact"]["stiffness"] == 2e6
     bad = run_rig("config", "show", "--set", "plant.contact.stifness=1")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1

@@ -10,6 +10,7 @@ import pytest
 from plant.contact import ContactParams, contact_force, contact_params
 from plant.core import Plant
 from plant.ground_truth import ContactMonitor
+from shared.config import layer
 from shared.surface import cylinder, frame, wall
 
 NO_BURRS = (np.empty(0), np.empty(0), 1e-3)
@@ -52,8 +53,8 @@ def test_force_is_continuous_at_touch_down_and_hunt_crossley_above_it():
 
 @pytest.mark.parametrize("mode,sign", [(0, -1), (1, 1), (2, -1)])
 def test_tangential_force_follows_the_finishing_mode(cfg, mode, sign):
-    cfg["plant"]["tool"]["finishing_mode"] = mode
-    cfg["plant"]["tool"]["friction_coefficient"] = 0.2
+    cfg = layer(cfg, values={"plant.tool.finishing_mode": mode,
+                             "plant.tool.friction_coefficient": 0.2})
     cp = contact_params(cfg)._replace(runout=0.0)
     s = wall(0.0, 0.5)
     _, _, fn, ft, _ = contact_force(0.50001, 0.0, 0.0, 0.1, 0.0, s, cp, *NO_BURRS)  # v_t > 0
@@ -76,9 +77,8 @@ def test_contact_monitor_hysteresis_counts_only_real_departures():
 
 
 def test_plant_pressed_into_wall_reaches_static_equilibrium(cfg):
-    cfg["plant"]["tool"]["running"] = False
-    cfg["plant"]["surface_finish"]["burr_height_m"] = 0.0
-    cfg["plant"]["wall"]["zeta_m"] = 0.0
+    cfg = layer(cfg, values={"plant.tool.running": False,
+                             "plant.surface_finish.burr_height_m": 0.0, "plant.wall.zeta_m": 0.0})
     from shared.arm import inverse_kinematics, jacobian
 
     q0 = inverse_kinematics(np.array([0.513, 0.0]), 0.36, 0.30, "down")  # on the wall

@@ -37,7 +37,7 @@ def _max_rise(V: np.ndarray) -> float:
 def _motion_V(*overrides: str) -> np.ndarray:
     _, tel, cfg = run("free-motion-2", None, "task.cycles=1", *FRICTIONLESS, *overrides)
     tick = tel["/servo/tick"]
-    G = np.array(cfg["servo"]["adaptation_gain"])
+    G = np.array(cfg.servo.adaptation_gain)
     bt = np.column_stack([tick[f"beta{i}"] for i in (1, 2, 3)]) - BETA
     return _ev_energy(tick, np.arange(tick["k"].size)) + 0.5 * np.sum(bt**2 / G, axis=1)
 
@@ -74,7 +74,7 @@ def test_hybrid_law_lyapunov_function_does_not_grow_in_steady_contact():
     tick = tel["/servo/tick"]
     rows = np.flatnonzero(tick["law"] == 2)
     rows = rows[tick["t_ns"][rows] >= tick["t_ns"][rows[0]] + 0.5e9]
-    bf, gf = cfg["servo"]["force_integral_gain"], cfg["servo"]["gamma_f"]
+    bf, gf = cfg.servo.force_integral_gain, cfg.servo.gamma_f
     V = (_ev_energy(tick, rows) + 0.5 * bf * tick["e_vfn"][rows] ** 2
          + 0.5 * (1.2 - tick["xi_hat"][rows]) ** 2 / gf)
     assert V[-1] < 0.1 * V[0]
@@ -177,12 +177,12 @@ def _excitation(experiment: str) -> np.ndarray:
     removes a parameter error along each direction per cycle."""
     cfg = load_config([CONFIG_DIR / "experiments" / f"{experiment}.toml"], ["task.cycles=1"])
     tr = generate(cfg)
-    fv_inv = np.diag(1.0 / np.array(cfg["servo"]["fv"]))
+    fv_inv = np.diag(1.0 / np.array(cfg.servo.fv))
     W = np.zeros((3, 3))
     for k in range(len(tr)):
         Y = regressor(tr.q[k], tr.qd[k], tr.qd[k], tr.qdd[k])
         W += Y.T @ fv_inv @ Y * tr.period
-    g = np.sqrt(np.diag(cfg["servo"]["adaptation_gain"]))
+    g = np.sqrt(np.diag(cfg.servo.adaptation_gain))
     return np.linalg.eigvalsh(g @ W @ g)
 
 

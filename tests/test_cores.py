@@ -10,7 +10,7 @@ from host.filters import SlidingAverage, VariableSlidingAverage
 from host.forwarding import ForwarderCore
 from host.trajectory import TrajectoryError, generate
 from servo_dsp.supervisor import Supervisor
-from shared.config import load_config
+from shared.config import layer, load_config
 from shared.force_filter import HOST, FilterSetup, ForceSamples
 from shared.records import (
     CONSTRAINED,
@@ -76,7 +76,7 @@ def _dsp_batch(dsp: ForceDspCore, n: int, volts: np.ndarray, t0: int = 0) -> np.
 def test_force_dsp_measures_its_bias_first_then_removes_it(cfg):
     dsp = ForceDspCore(cfg)
     unloaded = np.array([0.12, -0.08, 0.31 - 0.3, 0.05, -0.04 + 0.36, 0.02])
-    assert _dsp_batch(dsp, cfg["force_dsp"]["bias_samples"], unloaded).size == 0
+    assert _dsp_batch(dsp, cfg.force_dsp.bias_samples, unloaded).size == 0
     loaded = unloaded + np.linalg.solve(dsp.calibration, [10.0, -5.0, 0, 0, 0, 0])
     rec = _dsp_batch(dsp, 3, loaded, t0=10**9)
     np.testing.assert_allclose(rec["wrench"][:, 0], 10.0, atol=0.1)
@@ -85,9 +85,9 @@ def test_force_dsp_measures_its_bias_first_then_removes_it(cfg):
 
 
 def test_force_dsp_block_average_publishes_once_per_block(cfg):
-    cfg["force_dsp"]["filter"] = "block"
+    cfg = layer(cfg, values={"force_dsp.filter": "block"})
     dsp = ForceDspCore(cfg)
-    _dsp_batch(dsp, cfg["force_dsp"]["bias_samples"], np.zeros(6))
+    _dsp_batch(dsp, cfg.force_dsp.bias_samples, np.zeros(6))
     rec = _dsp_batch(dsp, 20, np.zeros(6), t0=10**9)
     assert rec.size == 2 and rec["count"].tolist() == [8, 8]
     assert rec["sample_ns"][0] == 10**9 + 7 * 500_000  # the block's newest sample
@@ -95,7 +95,7 @@ def test_force_dsp_block_average_publishes_once_per_block(cfg):
 
 def test_force_dsp_flags_saturation_and_overload(cfg):
     dsp = ForceDspCore(cfg)
-    _dsp_batch(dsp, cfg["force_dsp"]["bias_samples"], np.zeros(6))
+    _dsp_batch(dsp, cfg.force_dsp.bias_samples, np.zeros(6))
     counts = np.zeros((2, 6), np.int32)
     counts[1, 0] = int(9.9 / dsp.lsb)  # about 200 N of Fx
     rec = dsp.process(np.array([0, 1]), counts, np.array([True, False]), np.full(2, 22.0))
@@ -106,7 +106,7 @@ def test_force_dsp_flags_saturation_and_overload(cfg):
 def test_sample_clock_and_mode_1_sync(cfg):
     t = sample_times_ns(cfg, 0, 4_000_000)
     assert t.tolist() == list(range(0, 4_000_000, 500_000))
-    cfg["force_dsp"]["sync_with_servo"] = True
+    cfg = layer(cfg, values={"force_dsp.sync_with_servo": True})
     assert sample_times_ns(cfg, 0, 8_000_000).tolist() == [0, 4_000_000]
 
 
@@ -150,7 +150,7 @@ def test_supervisor_transition_control_sequence(cfg):
 
 
 def test_supervisor_direct_switch_follows_the_plan_only(cfg):
-    cfg["servo"]["control"] = "direct"
+    cfg = layer(cfg, values={"servo.control": "direct"})
     sup = Supervisor(cfg)
     assert sup.step(1, 0, 80.0).law == MOTION  # contact ignored
     assert sup.step(CONTACT, 0, 0.0).law == CONSTRAINED
@@ -158,8 +158,7 @@ def test_supervisor_direct_switch_follows_the_plan_only(cfg):
 
 
 def test_supervisor_direct_switch_at_impact_skips_the_transition_law(cfg):
-    cfg["servo"]["control"] = "direct"
-    cfg["servo"]["direct_switch"] = "impact"
+    cfg = layer(cfg, values={"servo.control": "direct", "servo.direct_switch": "impact"})
     sup = Supervisor(cfg)
     assert sup.step(1, 0, 0.0).law == MOTION  # approaching, no contact yet
     d = sup.step(1, 0, 80.0)  # the first impact: straight to the constrained law
@@ -179,8 +178,8 @@ def test_force_dsp_compiled_program_matches_its_steps(cfg, block):
     from force_dsp.adc import Adc
     from shared.analog import AnalogLines
 
-    cfg["force_dsp"]["filter"] = block
-    h = cfg["plant"]["integration"]["step_s"]
+    cfg = layer(cfg, values={"force_dsp.filter": block})
+    h = cfg.plant.integration.step_s
     lines = AnalogLines(h, 200)
     rng = np.random.default_rng(4)
     rows = np.cumsum(rng.normal(0.0, 0.01, (200, 7)), axis=0)

@@ -24,7 +24,7 @@ from servo_dsp.core import (
     FAULT_SATURATION,
 )
 from shared.boards import PROCESSORS
-from shared.config import CONFIG_DIR, load_config
+from shared.config import CONFIG_DIR, RigConfig, load_config
 from shared.inject import Injector, parse_injection
 from shared.records import STOPPED
 from tests.conftest import run_wall
@@ -39,7 +39,7 @@ def _segments() -> list[str]:
     return sorted(glob.glob(f"/dev/shm/rig{os.getpid()}_*"))
 
 
-def _cfg(*sets: str, mode: int = 5, files: tuple = ()) -> dict:
+def _cfg(*sets: str, mode: int = 5, files: tuple = ()) -> RigConfig:
     return load_config([CONFIG_DIR / "modes" / f"mode{mode}.toml", *files], list(sets))
 
 
@@ -53,7 +53,7 @@ def _ticks(msgs: dict) -> dict:
                                                                "fault")}
 
 
-def _faulted_run(cfg: dict, tmp_path, process: str) -> tuple[RigFaultError, dict, float]:
+def _faulted_run(cfg: RigConfig, tmp_path, process: str) -> tuple[RigFaultError, dict, float]:
     before = _segments()
     t0 = time.monotonic()
     with pytest.raises(RigFaultError) as e:

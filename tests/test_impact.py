@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rig.impact import run_impact, sweep
-from shared.config import load_config
+from shared.config import layer, load_config
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +83,8 @@ def test_4_energy_drop_with_angle_elbow_down_grows_elbow_up_follows_inertia(grid
 
 
 def test_5_no_bounce_below_a_small_normal_speed(cfg, grid):
-    cfg["impact"]["cut_distance_m"] = 2e-6  # cut right at the wall: friction would stop it
+    # cut right at the wall: friction would stop it
+    cfg = layer(cfg, values={"impact.cut_distance_m": 2e-6})
     for elbow in ("up", "down"):
         slow = run_impact(cfg, 0.002, 90.0, elbow)
         assert slow["bounces"] == 0

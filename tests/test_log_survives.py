@@ -17,6 +17,7 @@ import pytest
 from rig.faults import SetupError
 from rig.outdir import OutDir
 from rig.recorder import Recorder, is_finished, part_path, read_channels, read_config
+from shared.config import load_config
 from shared.telemetry import RIG_FAULTS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,7 +31,7 @@ def _rig(*args: str, timeout: float = 180, **kw) -> subprocess.CompletedProcess:
 
 def _faults_log(path: Path, n: int) -> None:
     """A finished log of n fault events of about 2 kB each: several 1 MiB chunks."""
-    with Recorder(path, config={"run": {"clock": "virtual"}}) as rec:
+    with Recorder(path, config=load_config()) as rec:
         for i in range(n):
             rec.write(RIG_FAULTS.topic, i, {"t_ns": i, "process": "plant",
                                             "reason": f"{i:06d}" * 340})
@@ -50,7 +51,7 @@ def test_an_unfinished_log_reads_to_its_last_whole_chunk(tmp_path):
         got = read_channels(torn)[RIG_FAULTS.topic]
         assert 0 < len(got) < 3000 or cut == len(data) - 200
         assert got == every[:len(got)]  # a prefix, every message whole
-        assert read_config(torn) == {"run": {"clock": "virtual"}}
+        assert read_config(torn) == load_config().model_dump()
     empty = tmp_path / "empty.mcap.part"
     empty.write_bytes(data[:5])  # killed before the header was out
     assert read_channels(empty) == {} and read_config(empty) is None

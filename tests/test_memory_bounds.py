@@ -23,14 +23,14 @@ from rig.launcher import run_processes
 from rig.recorder import read_channels
 from rig.summary import TOPICS, Summarizer, summarize
 from servo_dsp.core import ServoCore
-from shared.config import load_config
+from shared.config import RigConfig, load_config
 from shared.records import FORCE_RECORD, FREE
 
 # the wall task at high speed, its segments a quarter as long: 3 s cycles
 SHORT = {"task.wall.high_speed_time_scale": 0.25, "task.speed": "high"}
 
 
-def _cfg(cycles: int, **more: object) -> dict:
+def _cfg(cycles: int, **more: object) -> RigConfig:
     sets = {**SHORT, "task.cycles": cycles, **more}
     return load_config(overrides=[f"{k}={json.dumps(v)}" for k, v in sets.items()])
 
@@ -114,7 +114,7 @@ def _shifted(messages: dict, cycles: int, rows: int, tick_ns: int) -> list:
 def test_what_the_summarizer_holds_does_not_grow_with_the_ticks_fed(kept):
     cfg, messages, _ = kept
     rows = generate(cfg).rows
-    tick_ns = round(cfg["servo"]["period_s"] * 1e9)
+    tick_ns = round(cfg.servo.period_s * 1e9)
     held = {}
     for reps in (1, 4):
         s = Summarizer(cfg)

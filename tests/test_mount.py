@@ -3,7 +3,6 @@ tool's inertia, and reads the contact force itself once the tool has stopped."""
 
 from __future__ import annotations
 
-import copy
 import math
 
 import numpy as np
@@ -13,26 +12,24 @@ from plant.core import Plant
 from plant.dynamics import FN, FX, FY, PEN, T
 from rig.impact import run_impact
 from shared.arm import inverse_kinematics, jacobian
+from shared.config import RigConfig, layer
 from shared.surface import frame, true_surface
 
 
-def _with_mount(cfg: dict, mass: float) -> dict:
-    c = copy.deepcopy(cfg)
-    c["plant"]["tool"]["mount_mass_kg"] = mass
-    c["plant"]["tool"]["running"] = False
-    c["plant"]["contact"]["surface"] = "wall"
-    return c
+def _with_mount(cfg: RigConfig, mass: float) -> RigConfig:
+    return layer(cfg, values={"plant.tool.mount_mass_kg": mass, "plant.tool.running": False,
+                              "plant.contact.surface": "wall"})
 
 
-def _head_on(cfg: dict, speed: float = 0.1, steps: int = 400) -> tuple[np.ndarray, np.ndarray]:
+def _head_on(cfg: RigConfig, speed: float = 0.1, steps: int = 400) -> tuple[np.ndarray, np.ndarray]:
     """Records of a free, torque-less head-on impact, and the wall's outward normal."""
     surf = true_surface(cfg)
-    arm = cfg["plant"]["arm"]
+    arm = cfg.plant.arm
     p_contact = np.array([surf.d, 0.0])
     _, n, _ = frame(p_contact, surf)
     p0 = p_contact + 0.5e-3 * n
-    q0 = inverse_kinematics(p0, arm["l1"], arm["l2"], "up")
-    qd0 = np.linalg.solve(jacobian(q0, arm["l1"], arm["l2"]), -speed * n)
+    q0 = inverse_kinematics(p0, arm.l1, arm.l2, "up")
+    qd0 = np.linalg.solve(jacobian(q0, arm.l1, arm.l2), -speed * n)
     plant = Plant(cfg, 1, q0, qd0)
     return plant.advance(np.zeros(2), steps), n
 
@@ -65,12 +62,12 @@ def test_the_sensor_reads_the_impact_later_through_the_tools_inertia(cfg):
 def test_a_steadily_pressed_tool_passes_the_contact_force_to_the_sensor(cfg):
     c = _with_mount(cfg, 0.8)
     surf = true_surface(c)
-    arm = c["plant"]["arm"]
+    arm = c.plant.arm
     _, n, _ = frame(np.array([surf.d, 0.0]), surf)
-    q0 = inverse_kinematics(np.array([surf.d, 0.0]) + 1e-5 * n, arm["l1"], arm["l2"], "up")
+    q0 = inverse_kinematics(np.array([surf.d, 0.0]) + 1e-5 * n, arm.l1, arm.l2, "up")
     plant = Plant(c, 1, q0)
     push = 30.0  # N into the wall, as a joint torque
-    tau = jacobian(q0, arm["l1"], arm["l2"]).T @ (-push * n)
+    tau = jacobian(q0, arm.l1, arm.l2).T @ (-push * n)
     rec = plant.advance(tau, 5000)  # 0.5 s: the mount's ringing has died out
     arm_side = rec[-200:, [FX, FY]] @ n
     assert np.mean(rec[-200:, FN]) == pytest.approx(np.mean(arm_side), rel=0.01)

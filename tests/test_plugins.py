@@ -16,7 +16,7 @@ from rig.inline import InlineRig, run_inline
 from rig.launcher import run_processes
 from rig.recorder import channels_equal, read_channels
 from servo_dsp.core import FAULT_LAW, FAULT_NAMES
-from shared.config import CONFIG_DIR, ConfigError, load_config
+from shared.config import CONFIG_DIR, ConfigError, RigConfig, load_config
 from shared.force_filter import make_filter
 from shared.plugins import PluginError
 from shared.records import STOPPED
@@ -26,7 +26,7 @@ EXAMPLE = CONFIG_DIR / "experiments" / "impedance-example.toml"
 SHORT = "run.duration_s=5.0"  # past the first impact (about 3.4 s) on the default wall task
 
 
-def _cfg(*overrides: str, files: tuple = ()) -> dict:
+def _cfg(*overrides: str, files: tuple = ()) -> RigConfig:
     return load_config(list(files), ['run.clock="inline"', *overrides])
 
 
@@ -151,7 +151,7 @@ def test_the_example_runs_under_the_wall_clock():
     messages, facts = run_processes(cfg, None)
     assert _rig_segments() == before
     tick = _joined(messages, "/servo/tick")
-    n = round(1.5 / cfg["servo"]["period_s"])
+    n = round(1.5 / cfg.servo.period_s)
     assert tick["k"].tolist() == list(range(n))
     assert _joined(messages, "/servo/law")["k"].tolist() == list(range(n))
     assert FAULT_LAW not in tick["fault"]

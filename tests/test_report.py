@@ -112,7 +112,32 @@ def test_the_force_figure_draws_the_set_point_and_the_path_both_walls(run_data):
         believed = next(ln for lab, ln in lines.items() if lab.startswith("believed wall"))
         # the true wall is zeta closer than the believed one (x in mm at the same y)
         gap = believed.get_xdata()[0] - true.get_xdata()[0]
-        assert gap == pytest.approx(run_data.cfg["plant"]["wall"]["zeta_m"] * 1e3)
+        assert gap == pytest.approx(run_data.cfg.plant.wall.zeta_m * 1e3)
+
+
+@pytest.mark.slow
+def test_a_log_of_an_older_rig_opens_with_the_keys_it_still_has(run_dir, tmp_path):
+    import json
+
+    from rig.recorder import CONFIG_METADATA, Recorder, read_channels
+    from rig.report import load_run
+
+    old = tmp_path / "older"
+    old.mkdir()
+    stored = json.loads(json.dumps(load_run(run_dir)[0].cfg.model_dump()))
+    stored["plant"]["contact"]["old_key"] = 1.0  # a key since dropped
+    del stored["plant"]["tool"]["mount_mass_kg"]  # a key added since
+    stored["plant"]["wall"]["zeta_m"] = 0.004
+    messages = read_channels(run_dir / "run.mcap")
+    with Recorder(old / "run.mcap") as rec:  # the record as an older rig wrote it
+        rec._w.add_metadata(CONFIG_METADATA, {"json": json.dumps(stored)})
+        for topic, msgs in messages.items():
+            for t, m in msgs:
+                rec.write(topic, t, m)
+    data, _ = load_run(old)
+    assert data.config_source.startswith("log (without plant.contact.old_key")
+    assert data.cfg.plant.wall.zeta_m == 0.004  # what the log stores is what it reads
+    assert data.cfg.plant.tool.mount_mass_kg == 0.0  # the default in the missing key's place
 
 
 @pytest.mark.slow
@@ -131,7 +156,7 @@ def test_a_log_without_the_config_record_is_rebuilt_from_the_summary(run_dir, tm
     data, _ = load_run(old)
     assert data.config_source == "summary.json"
     # what summary.json names survives; the --speed and --set of the run do not
-    assert data.cfg["plant"]["wall"]["zeta_m"] == 0.005 and data.cfg["mode"]["number"] == 5
+    assert data.cfg.plant.wall.zeta_m == 0.005 and data.cfg.mode.number == 5
     paths = write_report(old)
     assert "predates the config record" in (old / "report" / "index.html").read_text()
     assert len(paths) == len(PNGS) + 1

@@ -51,7 +51,7 @@ def test_the_direct_switchs_adaptation_drifts_in_contact_and_its_landings_worsen
         s, _, cfg = run("wall-transition", None, "plant.wall.zeta_m=0.005", "task.cycles=3",
                         *sets)
         s["drift"] = max(abs(b - b0) / b0 for b, b0 in
-                         zip(s["beta_hat_final"], cfg["servo"]["beta0"], strict=True))
+                         zip(s["beta_hat_final"], cfg.servo.beta0, strict=True))
         return s
 
     adaptive = three('servo.control="direct"')
@@ -83,7 +83,7 @@ def test_each_mode_runs_with_delays_where_its_mechanics_put_them(mode):
     assert lo - 1e-9 <= d["min"] <= d["max"] <= hi + 1e-9
     assert s["switching_delay_s"] >= s["expected"]["switching_delay_s"][0] - 1e-9
     if mode == 1:
-        assert d["min"] == pytest.approx(cfg["servo"]["period_s"] + cfg["servo"]["compute_time_s"])
+        assert d["min"] == pytest.approx(cfg.servo.period_s + cfg.servo.compute_time_s)
     if mode == 3:
         assert s["filter_delay_s"] == pytest.approx(7 / 2 / 2000.0)
 

@@ -10,9 +10,10 @@ from plant.core import Plant
 from plant.dynamics import RECORD_WIDTH
 from plant.noise import gaussian_pair
 from plant.sensor import AnalogFrontEnd, sensor_wrench, temperature
+from shared.config import RigConfig, layer
 
 
-def _sample_at_rest(cfg: dict, rate_hz: float, seconds: float, seed: int = 3) -> np.ndarray:
+def _sample_at_rest(cfg: RigConfig, rate_hz: float, seconds: float, seed: int = 3) -> np.ndarray:
     """Fx as the force DSP would reconstruct it, sampled at rate_hz from an arm at rest
     in free space with the tool running."""
     plant = Plant(cfg, seed, np.array([0.3, 1.2]))
@@ -40,7 +41,7 @@ def _peaks(x: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_tool_line_sits_at_shaft_speed_at_4khz(cfg):
-    f_tool = cfg["plant"]["tool"]["speed_rpm"] / 60.0
+    f_tool = cfg.plant.tool.speed_rpm / 60.0
     f, s = _peaks(_sample_at_rest(cfg, 4000.0, 1.0), 4000.0)
     band = f > 5.0
     peak = f[band][np.argmax(s[band])]
@@ -50,7 +51,7 @@ def test_tool_line_sits_at_shaft_speed_at_4khz(cfg):
 
 
 def test_tool_lines_alias_at_250hz(cfg):
-    f_tool = cfg["plant"]["tool"]["speed_rpm"] / 60.0
+    f_tool = cfg.plant.tool.speed_rpm / 60.0
 
     def alias(fr: float, fs: float) -> float:
         r = fr % fs
@@ -67,8 +68,7 @@ def test_tool_lines_alias_at_250hz(cfg):
 
 @pytest.mark.slow
 def test_constant_force_reads_back_through_the_adc_within_one_count(cfg):
-    cfg["plant"]["sensor"]["noise_v"] = 0.0
-    cfg["plant"]["tool"]["running"] = False
+    cfg = layer(cfg, values={"plant.sensor.noise_v": 0.0, "plant.tool.running": False})
     fe = AnalogFrontEnd(cfg, 1)
     adc = Adc.from_config(cfg)
     rec = np.zeros((400, RECORD_WIDTH))
@@ -96,7 +96,7 @@ def test_adc_saturates_and_says_so(cfg):
 
 def test_noise_is_seeded_and_independent_of_chunking(cfg):
     rec = np.zeros((300, RECORD_WIDTH))
-    rec[:, 0] = (np.arange(300) + 1) * cfg["plant"]["integration"]["step_s"]
+    rec[:, 0] = (np.arange(300) + 1) * cfg.plant.integration.step_s
     whole = AnalogFrontEnd(cfg, 5).process(rec)
     fe = AnalogFrontEnd(cfg, 5)
     parts = np.vstack((fe.process(rec[:123]), fe.process(rec[123:])))

@@ -13,6 +13,7 @@ import pytest
 
 from rig import sweep
 from rig.cli import main
+from shared.config import layer
 from tests.conftest import run_rig
 
 # 2 modes x 2 seeds; 4 s of rig time covers the first touch (about 3.4 s)
@@ -124,13 +125,13 @@ def test_a_failing_point_is_a_row_and_the_rest_complete(tmp_path):
 
 def _fake_point(cfg, log_dir):
     """A stand-in for run_point: seed 2 kills its worker process."""
-    if cfg["run"]["seed"] == 2:
+    if cfg.run.seed == 2:
         os._exit(3)
-    return {"status": "done", "summary": {"seed": cfg["run"]["seed"]}}
+    return {"status": "done", "summary": {"seed": cfg.run.seed}}
 
 
 def test_a_point_that_kills_its_worker_fails_alone():
-    points = [sweep.Point(i, {"seed": s}, {"run": {"seed": s}}, f"p{s}")
+    points = [sweep.Point(i, {"seed": s}, layer(values={"run.seed": s}), f"p{s}")
               for i, s in enumerate((1, 2, 3, 4, 5))]
     got = {}
     sweep.run_local(points, 2, {}, lambda p, res: got.__setitem__(p.id, res),
@@ -202,9 +203,9 @@ def test_random_design_is_reproducible(tmp_path):
         assert axes["mode"] in (2, 3, 4) and 0.0 <= axes["zeta"] <= 0.0075
         assert 20.0 <= axes["task.force_N"] <= 60.0 and axes["seed"] in (1, 2, 3)
     p = spec.points[0]
-    assert p.cfg["plant"]["wall"]["zeta_m"] == p.axes["zeta"]
-    assert p.cfg["task"]["force_N"] == p.axes["task.force_N"]
-    assert p.cfg["mode"]["number"] == p.axes["mode"] and p.cfg["run"]["clock"] == "inline"
+    assert p.cfg.plant.wall.zeta_m == p.axes["zeta"]
+    assert p.cfg.task.force_N == p.axes["task.force_N"]
+    assert p.cfg.mode.number == p.axes["mode"] and p.cfg.run.clock == "inline"
 
 
 def test_grid_generators_and_layering(tmp_path):
@@ -216,8 +217,8 @@ def test_grid_generators_and_layering(tmp_path):
     assert [p.axes["plant.wall.zeta_m"] for p in s.points] == [0.0, 0.0, 0.003, 0.003,
                                                                0.006, 0.006]
     cfg = s.points[0].cfg
-    assert cfg["run"]["experiment"] == "wall-following" and cfg["task"]["force_N"] == 40.0
-    assert cfg["force_dsp"]["rate_hz"] == 4000.0  # the mode 2 file was laid on
+    assert cfg.run.experiment == "wall-following" and cfg.task.force_N == 40.0
+    assert cfg.force_dsp.rate_hz == 4000.0  # the mode 2 file was laid on
     assert len({p.id for p in s.points}) == 6
 
 

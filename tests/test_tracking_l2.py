@@ -26,7 +26,7 @@ def test_summary_has_the_tracking_error_l2_of_every_cycle(free_motion):
     assert set(l2) == {"tip_m", "q1_rad", "q2_rad"}
     assert all(len(v) == 3 and all(x > 0 for x in v) for v in l2.values())
     tick = r.frame("/servo/tick")
-    T = r.config["servo"]["period_s"]
+    T = r.config.servo.period_s
     for c in range(3):  # the joints' errors, from the telemetry, by the definition
         e = tick[tick["cycle"] == c]
         assert l2["q1_rad"][c] == pytest.approx(math.sqrt(np.sum((e.q1 - e.q1_d) ** 2) * T))

@@ -14,10 +14,10 @@ import pytest
 from rig.inline import run_inline
 from rig.launcher import RigFaultError, run_processes
 from rig.recorder import channels_equal, read_channels
-from shared.config import CONFIG_DIR, load_config
+from shared.config import CONFIG_DIR, RigConfig, load_config
 
 
-def _cfg(mode: int, *overrides: str) -> dict:
+def _cfg(mode: int, *overrides: str) -> RigConfig:
     return load_config([CONFIG_DIR / "modes" / f"mode{mode}.toml"], list(overrides))
 
 

@@ -60,9 +60,9 @@ def test_the_force_dsp_takes_its_settings_from_the_hosts_command():
     cfg = load_config([CONFIG_DIR / "modes" / "mode3.toml"])
     other = load_config()
     applied = apply_force_dsp_setup(other, force_dsp_setup(cfg))
-    assert {k: applied["force_dsp"][k] for k in FORCE_DSP_SETTINGS} == {
-        k: cfg["force_dsp"][k] for k in FORCE_DSP_SETTINGS}
-    assert other["force_dsp"]["filter"] == "none"  # the DSP's own copy is left alone
+    assert {k: getattr(applied.force_dsp, k) for k in FORCE_DSP_SETTINGS} == {
+        k: getattr(cfg.force_dsp, k) for k in FORCE_DSP_SETTINGS}
+    assert other.force_dsp.filter == "none"  # the DSP's own copy is left alone
     with pytest.raises(ValueError, match="setup"):
         apply_force_dsp_setup(cfg, {"cmd": "reboot"})
     with pytest.raises(ValueError, match="lacks"):
@@ -91,7 +91,7 @@ def test_a_short_wall_clock_run_keeps_the_rig_working_and_reports_its_deadlines(
     # every tick ran and its torque never left before the DSP's modelled compute time
     tick = {k: np.concatenate([m[k] for _, m in messages["/servo/tick"]])
             for k in ("k", "out_ns")}
-    T, dt = round(cfg["servo"]["period_s"] * 1e9), round(cfg["servo"]["compute_time_s"] * 1e9)
+    T, dt = round(cfg.servo.period_s * 1e9), round(cfg.servo.compute_time_s * 1e9)
     assert tick["k"].tolist() == list(range(len(facts["trajectory"])))
     assert np.all(tick["out_ns"] >= tick["k"] * T + dt)
     # the force DSP sampled on its own 4 kHz clock and published after each sample

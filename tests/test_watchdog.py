@@ -17,7 +17,7 @@ import pytest
 
 from rig.launcher import RigFaultError, run_processes
 from shared import process
-from shared.config import CONFIG_DIR, load_config
+from shared.config import CONFIG_DIR, RigConfig, load_config
 from shared.process import SilenceJudge, process_state
 
 SPIN = "import time\nt = time.monotonic()\nwhile time.monotonic() - t < 20: pass\n"
@@ -93,7 +93,7 @@ def test_process_state_reads_the_kernels_view():
     assert process_state(2**22 + 12345) is None
 
 
-def _cfg(*sets: str) -> dict:
+def _cfg(*sets: str) -> RigConfig:
     return load_config([CONFIG_DIR / "modes" / "mode5.toml"], list(sets))
 
 

@@ -66,8 +66,8 @@ class CartesianImpedance(ServoLaw):
         super().__init__(setup)
         cfg = setup.cfg
         self.p: CartesianImpedance.Params = setup.params
-        self.l1, self.l2 = cfg["plant"]["arm"]["l1"], cfg["plant"]["arm"]["l2"]
-        self.beta = [float(b) for b in cfg["servo"]["beta0"]]  # the servo's arm model
+        self.l1, self.l2 = cfg.plant.arm.l1, cfg.plant.arm.l2
+        self.beta = [float(b) for b in cfg.servo.beta0]  # the servo's arm model
         self.T = setup.period_s
         self.new_cycle(0)
 
