@@ -390,8 +390,8 @@ class Servo(_Table):
 
     law: Annotated[Str, _plugin_name(None)] = key(
         "servo_dsp.complete_task:CompleteTask", "the control law by import path "
-        "'module.path:Name' (a ServoLaw, docs/plugins.md); the keys below up to "
-        "joint_limits_rad are the default law's",
+        "'module.path:Name' (a ServoLaw, docs/plugins.md); the gains and choices of "
+        "[servo] are the default law's",
         schema={"pattern": _PLUGIN_PATTERN})
     period_s: Float = key(0.004, "the servo's control period (250 Hz)", "s", ge=1e-4, le=0.1)
     compute_time_s: Float = key(0.0006, "dt: reading the force field and running the law; "
