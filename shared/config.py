@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from shared.config_model import RigConfig
 
@@ -206,7 +206,7 @@ def _fixed_length_lists() -> frozenset[str]:
     def walk(model: type[Any], prefix: str) -> None:
         for name, f in model.model_fields.items():
             sub = f.annotation
-            if isinstance(sub, type) and issubclass(sub, RigConfig.__mro__[1]):
+            if isinstance(sub, type) and issubclass(sub, BaseModel):
                 walk(sub, f"{prefix}{name}.")
             elif any(type(m).__name__ == "MaxLen" for m in f.metadata):
                 out.add(f"{prefix}{name}")
