@@ -143,17 +143,18 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
             wait_until(lambda: False, 0.005, bell=bells["recorder"])
         startup = time.perf_counter() - wall0
         t_run = time.perf_counter()
+        pids = [p.pid for p in procs.values()]
+        alone = quiet(others.share(pids))
+        clock.contended.put(int(not alone))  # the lock-step waits' policy (scheduling.py)
         delay = cfg.wall.start_delay_s if cfg.run.clock == "wall" else 0.0
         clock.start_ns.write(np.int64(time.monotonic_ns() + int(delay * 1e9)))
         dog.restart(time.monotonic() + delay)  # they sleep until the start instant
         for p in PROCESSORS:
             bells[p].ring()
-        pids = [p.pid for p in procs.values()]
-        alone = quiet(others.share(pids))
         try:
             # recording and supervising only where the processors leave a core idle
             with Background(rec.writer if rec is not None else None, enabled=alone,
-                            children=pids, chain=pids,
+                            children=pids, chain=pids, contended=clock.contended,
                             native=live.threads() if live is not None else ()) as bg:
                 while len(log.done) < len(PROCESSORS):
                     bg.tick()
@@ -253,12 +254,12 @@ _ABORT_LOCK = threading.Lock()
 
 class _Lines:
     """The launcher's handles, as the ports' table (shared/ports.py) gives them: it writes
-    the run's control lines (start_ns, abort, faulted, estop_request, release) and reads
-    the heartbeats, the servo's watermark (the progress), the executive's silent_dsp and
-    every telemetry mailbox. (It creates and unlinks the boards themselves.)"""
+    the run's control lines (start_ns, abort, contended, faulted, estop_request, release)
+    and reads the heartbeats, the servo's watermark (the progress), the executive's
+    silent_dsp and every telemetry mailbox. (It creates and unlinks the boards themselves.)"""
 
     def __init__(self, h: Handles) -> None:
-        for part in ("start_ns", "abort", "faulted", "estop_request", "release"):
+        for part in ("start_ns", "abort", "contended", "faulted", "estop_request", "release"):
             setattr(self, part, h.writer(f"clock.{part}"))
         self.silent_dsp = h.reader("clock.silent_dsp")
         self.wm_servo_dsp = h.reader("clock.wm_servo_dsp")

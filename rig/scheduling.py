@@ -25,6 +25,14 @@ other programs took of the cores during its start-up (OtherLoad) and steps aside
 that was little, and it looks again every LOOK_S while the rig runs and comes back to the
 normal policy for the rest of the run if others have started to take the cores.
 
+The same looks set the lock-step waits' policy (`clock.contended`, read at every wait,
+shared/process.py Peer.wait): on a machine others load, a wait sleeps on its doorbell at
+once instead of polling for a producer that computes. Polling needs two cores, one for
+the producer and one for the poller; where other programs keep a core busy the poller
+takes the core the producer needs, and the chain goes at the pace of the scheduler's
+slices (default run with two busy loops beside it: 9-16 s polling, 1.4-1.5 s sleeping,
+docs/rig.md). A sleeper that is rung has slept, so it wakes ahead of a busy loop.
+
 Linux lets a thread leave SCHED_IDLE only with CAP_SYS_NICE or an RLIMIT_NICE that allows
 its nice value, so where that is missing nothing is changed (a later run in this process,
 and the processors it forks, would inherit the idle policy otherwise)."""
@@ -37,6 +45,8 @@ import resource
 import threading
 import time
 from collections.abc import Iterable
+
+from shared.dpram import Register
 
 # Others may take this share of the machine's cores during start-up and the launcher
 # still steps aside (the rig's own start-up, forking and loading, is not counted).
@@ -111,7 +121,7 @@ class Background:
 
     def __init__(self, *threads: threading.Thread | None, enabled: bool = True,
                  children: Iterable[int | None] = (), chain: Iterable[int] = (),
-                 native: Iterable[int] = ()) -> None:
+                 native: Iterable[int] = (), contended: Register | None = None) -> None:
         # native: ids of threads Python did not start (the live view's server)
         self.tids = [threading.get_native_id()] + [t.native_id for t in threads
                                                    if t is not None and t.native_id is not None]
@@ -119,6 +129,7 @@ class Background:
         self.enabled = enabled
         self.children = list(children)
         self.chain = list(chain)
+        self.contended = contended  # where the lock-step waits read their policy
         self._changed: list[int] = []
         self._pinned: list[int] = []
 
@@ -141,11 +152,16 @@ class Background:
         return self
 
     def tick(self) -> None:
-        """Once a pass of the caller's loop: every LOOK_S, back to the normal policy if
-        other programs took more than QUIET_SHARE of the cores since the last look."""
-        if not self._changed or time.monotonic() < self._look_at:
+        """Once a pass of the caller's loop: every LOOK_S, whether other programs took
+        more than QUIET_SHARE of the cores since the last look. If they did, back to the
+        normal policy for the rest of the run; either way the lock-step waits are told
+        (`contended`: sleep at once, or poll while the producer computes)."""
+        if time.monotonic() < self._look_at:
             return
-        if not quiet(self._load.share(self.children)):
+        busy = not quiet(self._load.share(self.children))
+        if self.contended is not None:
+            self.contended.put(int(busy))
+        if busy and self._changed:
             self.back_to_normal()
         self._load = OtherLoad()
         self._look_at = time.monotonic() + LOOK_S

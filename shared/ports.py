@@ -118,6 +118,8 @@ PORTS: tuple[Port, ...] = (
     # them, stops the rig. Inside the launcher its main thread and the death watch both
     # act for it, one at a time (rig/launcher.py, _ABORT_LOCK).
     _reg("abort", LAUNCHER, _ALL, "stop now (a peer died, hung or tripped)"),
+    _reg("contended", LAUNCHER, _ALL,
+         "others load the cores: wait asleep, never poll (lock-step)"),
     _reg("faulted", LAUNCHER, ("servo_dsp",), "which processor the stop is for (1 + index)"),
     _reg("estop_request", LAUNCHER, ("host",), "the operator's e-stop (Ctrl-C)"),
     _reg("silent_dsp", "host", (LAUNCHER,), "the DSP the executive found silent (1 + index)"),

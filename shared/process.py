@@ -311,6 +311,7 @@ class Peer:
         self._hb = self.writer(f"clock.hb_{me}")
         self.writer(f"clock.pid_{me}").put(os.getpid())  # for the watchdogs' judge
         self._abort = self.reader("clock.abort")
+        self._contended = self.reader("clock.contended")
         self._start = self.reader("clock.start_ns")
         self._release = self.reader("clock.release")
         # every watermark the table lets me read, and mine; the doorbells I ring
@@ -451,7 +452,9 @@ class Peer:
         The tick is a chain, so one processor computes at a time. While the one I wait
         for is computing (producer_busy() is true) I poll, on the core it does not use,
         and see its output within microseconds; otherwise I sleep on my doorbell, which
-        its predecessor rings when it hands over.
+        its predecessor rings when it hands over. Where the launcher finds other programs
+        loading the cores (clock.contended, rig/scheduling.py) I never poll: there is no
+        core the producer does not need.
 
         A waiting process keeps beating: the heartbeat says "alive", so the watchdog names
         the one processor that really stopped, not the peers stuck waiting for it."""
@@ -462,6 +465,8 @@ class Peer:
             return
         if self._trace is not None:
             self._trace.waiting()
+        if self._contended.get():  # others load the cores: polling would take the
+            producer_busy = None  # producer's core (rig/scheduling.py), so sleep at once
         abort = self._abort
         mine = self._mine_asleep
         now = time.monotonic()

@@ -105,3 +105,36 @@ def test_the_chain_is_pinned_to_alternate_cores_while_idle_and_freed_after():
         for k in kids:
             k.kill()
             k.wait(timeout=30)
+
+
+class _Line:
+    """A stand-in for the launcher's `clock.contended` register: what was put on it."""
+
+    def __init__(self) -> None:
+        self.values: list[int] = []
+
+    def put(self, value: int) -> None:
+        self.values.append(value)
+
+
+@pytest.mark.parametrize("others_busy", [True, False])
+def test_each_look_tells_the_lock_step_waits_whether_others_load_the_cores(
+        monkeypatch, others_busy):
+    monkeypatch.setattr(scheduling, "LOOK_S", 0.0)
+    monkeypatch.setattr(scheduling, "quiet", lambda share: not others_busy)
+    line = _Line()
+    with scheduling.Background(enabled=False, contended=line) as bg:
+        bg.tick()
+        bg.tick()
+    assert line.values == [int(others_busy)] * 2
+
+
+def test_the_waits_are_told_again_when_others_stop_loading_the_cores(monkeypatch):
+    monkeypatch.setattr(scheduling, "LOOK_S", 0.0)
+    shares = iter([0.9, 0.0])
+    monkeypatch.setattr(scheduling.OtherLoad, "share", lambda self, children=(): next(shares))
+    line = _Line()
+    with scheduling.Background(enabled=False, contended=line) as bg:
+        bg.tick()
+        bg.tick()
+    assert line.values == [1, 0]

@@ -111,3 +111,34 @@ def test_the_hand_off_trace_shows_the_tick_as_one_chain(tmp_path, monkeypatch):
     assert (f["publish_ns"][k] < h["ready_ns"][k]).all()
     assert (h["publish_ns"][k] < s["ready_ns"][k + 1]).all()
     assert "servo tick to tick" in report(tr)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("contended", [True, False])
+def test_waits_sleep_at_once_when_others_load_the_cores_and_poll_otherwise(
+        tmp_path, monkeypatch, contended):
+    """The launcher's measure of others' load (rig.scheduling.quiet) sets the waits'
+    policy: on a contended machine a wait never polls (each look that finds nothing
+    sleeps on the doorbell); on a quiet one the next processor polls while its producer
+    computes. The telemetry is the same either way."""
+    import rig.launcher
+    import rig.scheduling
+    from scripts.tick_trace import CHAIN, load
+
+    monkeypatch.setattr(rig.launcher, "quiet", lambda share: not contended)
+    monkeypatch.setattr(rig.scheduling, "quiet", lambda share: not contended)
+    monkeypatch.setenv("RIG_TRACE", str(tmp_path / "trace"))
+    cfg = _cfg(2, "run.duration_s=1.6")
+    msgs, _ = run_processes(cfg, None)
+    tr = load(tmp_path / "trace")
+    if contended:
+        # a look that finds nothing sleeps: at most one look a wait (two a servo tick)
+        # finds the watermark without sleeping
+        for p in CHAIN:
+            assert (tr[p]["polls"] <= tr[p]["sleeps"] + 2).all(), p
+    else:
+        polls = sum(int(tr[p]["polls"].sum()) for p in CHAIN)
+        sleeps = sum(int(tr[p]["sleeps"].sum()) for p in CHAIN)
+        assert polls > 2 * sleeps
+    inline, _ = run_inline(cfg, None)
+    assert channels_equal(msgs, inline) == []
