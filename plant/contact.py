@@ -46,11 +46,14 @@ def tangential_ratio(cfg: RigConfig) -> float:
 
 
 def contact_params(cfg: RigConfig, tangential: float | None = None) -> ContactParams:
-    """Build the contact law from a validated config (tangential overrides the tool's)."""
+    """Build the contact law from a validated config (tangential overrides the tool's).
+    Stiffness and damping are the surface's: the wall's in plant.contact (a sheet that
+    bends), the steel cylinder's in plant.cylinder (docs/plant.md, "Contact model")."""
     c, tool = cfg.plant.contact, cfg.plant.tool
+    own = cfg.plant.cylinder if c.surface == "cylinder" else c
     runout = tool.bearing_runout_m if tool.running else 0.0
     return ContactParams(
-        c.stiffness, c.exponent, c.damping_s_per_m, c.slip_smoothing_m_s,
+        own.stiffness, c.exponent, own.damping_s_per_m, c.slip_smoothing_m_s,
         tangential_ratio(cfg) if tangential is None else tangential,
         runout, 2.0 * math.pi * tool.bearing_freq_hz,
         tool.stall_force_N if tool.finishing_mode in (1, 2) and tangential is None

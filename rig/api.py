@@ -3,7 +3,9 @@ Run (its summary, config, channels and each channel as a pandas DataFrame), `rig
 opens a finished run the same way, and the benches and sweeps return their tables as
 DataFrames. The `rig` command is a thin layer over these functions: a call refuses what
 the command refuses, with the same one-line message, as UsageError (the command's exit
-status 2), and a run that faults raises RigFaultError (exit status 1).
+status 2), and a run that faults raises RigFaultError (exit status 1); under the inline
+clock its `run` is what the run showed up to the fault (a Run kept in memory; None under
+the other clocks, whose launcher keeps no telemetry of a faulted run).
 
 pandas is the `analysis` extra: only the functions that return a DataFrame need it."""
 
@@ -234,6 +236,11 @@ def _execute(cfg: RigConfig, out_dir: Path | None, progress: Progress | None,
         raise UsageError(f"rig run: {e}") from None
     except ConfigError as e:
         raise UsageError(str(e)) from None
+    except RigFaultError as e:
+        # the force interlock's trip is how "unstable" shows: keep what the run showed
+        if e.partial is not None and e.partial[0].get("/servo/tick"):
+            e.run = Run(cfg, summarize(cfg, *e.partial), e.partial[0], None)
+        raise
     summary = (summarizer.summary(facts) if summarizer is not None
                else summarize(cfg, messages, facts))
     if out_dir is not None:

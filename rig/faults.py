@@ -13,6 +13,8 @@ class RigFaultError(RuntimeError):
         # (messages by topic, facts) up to the fault, where the runner kept them: a bench
         # reports what the run showed before its safe stop
         self.partial = partial
+        # the Python API's Run of that partial telemetry (rig.api sets it; None without one)
+        self.run = None
 
 
 class SetupError(RuntimeError):

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-ON_N = 5.0
+ON_N = 3.0
 OFF_N = 1.0
 
 

@@ -179,6 +179,11 @@ class Cylinder(_Table):
     center_m: list[Float] = key([0.55, 0.0], "the cylinder's axis in the base frame (ours: "
                                 "its facing arc lies well inside the reach)", "m", length=2)
     radius_m: Float = key(0.08, "the cylinder's radius", "m", gt=0.0)
+    stiffness: Float = key(1.5e6, "the cylinder's contact stiffness k: solid steel in a vice "
+                           "does not bend, the tool holder and the sensor give (docs/plant.md)",
+                           "N/m^exponent", gt=0.0)
+    damping_s_per_m: Float = key(30.0, "the cylinder's Hunt-Crossley damping c", "s/m",
+                                 ge=0.0)
 
 
 class Contact(_Table):
@@ -186,10 +191,11 @@ class Contact(_Table):
 
     surface: Literal["cylinder", "none", "wall"] = key(
         "wall", "the workpiece the tip can touch: wall, cylinder or none")
-    stiffness: Float = key(1.5e6, "penalty stiffness k (1.5e6 N/m is rigid, docs/model.md)",
-                           "N/m^exponent", gt=0.0)
+    stiffness: Float = key(1.2e5, "the wall's penalty stiffness k: an aluminium sheet in a "
+                           "vice, which bends (docs/plant.md)", "N/m^exponent", gt=0.0)
     exponent: Float = key(1.0, "exponent m of the penetration", ge=1.0, le=2.0)
-    damping_s_per_m: Float = key(30.0, "Hunt-Crossley damping c", "s/m", ge=0.0)
+    damping_s_per_m: Float = key(1.2, "the wall's Hunt-Crossley damping c (5 % of critical "
+                                 "at 45 N)", "s/m", ge=0.0)
     loss_gap_m: Float = key(1.0e-5, "hysteresis of the true contact state: contact starts "
                             "at penetration > 0 and is lost once the tip is this far out",
                             "m", ge=0.0)
@@ -308,7 +314,7 @@ class SurfaceTask(_Table):
                                   "nearest to or facing the base)", "m")
     standoff_m: Float = key(0.03, "stand-off of D and E from the believed surface", "m",
                             gt=0.0, le=0.2)
-    preload_depth_m: Float = key(0.001, "how deep the plan presses the believed surface on "
+    preload_depth_m: Float = key(0.002, "how deep the plan presses the believed surface on "
                                  "A-B", "m", ge=0.0, le=0.02)
     preload_s: Float = key(0.25, "time after A at which the preload depth is reached", "s",
                            gt=0.0, le=10.0)
@@ -415,7 +421,7 @@ class Servo(_Table):
     lambda_tn: Gains = key([1.2, 0.6], "transition law gains", length=2)
     sign_boundary_rad_s: Float = key(0.0, "boundary layer of the transition law's sgn(e_vn) "
                                      "(0: the pure sign)", "rad/s", ge=0.0, le=10.0)
-    impact_threshold_N: Float = key(5.0, "the read normal force that marks the first impact",
+    impact_threshold_N: Float = key(3.0, "the read normal force that marks the first impact",
                                     "N", gt=0.0)
     transition_depth_m: Float = key(0.002, "after the impact the trajectory holds the tip "
                                     "this far inside the located surface", "m", ge=0.0,
@@ -484,7 +490,7 @@ class Host(_Table):
         "'module.path:Name' of a ForceFilter (docs/plugins.md)",
         schema={"pattern": _PLUGIN_PATTERN})
     filter_length: Int = key(8, "n, the filter's window", ge=1, le=1024)
-    contact_threshold_N: Float = key(5.0, "force whose crossing resets the variable filter's "
+    contact_threshold_N: Float = key(3.0, "force whose crossing resets the variable filter's "
                                      "window", "N", gt=0.0)
     filter_params: FreeTable = key({}, "a plug-in filter's own parameters (its Params), "
                                    "checked at start-up")

@@ -111,6 +111,13 @@ def test_a_fault_is_a_rig_fault_error(capsys, tmp_path):
     with pytest.raises(rig.RigFaultError, match="force over the sensor's safety limit") as e:
         rig.run(clock="inline", set=sets)
     assert e.value.process == "servo_dsp"
+    # what the run showed up to the trip: the servo's ticks end there, the read force
+    # crossed the limit
+    shown = e.value.run
+    assert shown is not None and shown.path is None
+    tick = shown.frame("/servo/tick")
+    assert 3.0 < tick.t_s.iloc[-1] < 4.0
+    assert shown.summary["observed_peak_normal_force_N"] > 0.8 * 40.0
     argv = [x for k, v in sets.items() for x in ("--set", f"{k}={v}")]
     assert main(["run", "--clock", "inline", "--out", str(tmp_path), *argv]) == 1
     assert capsys.readouterr().err.strip() == f"error: rig run: {e.value}"

@@ -41,7 +41,12 @@ def test_rigid_tool_sensor_force_is_the_contact_force(cfg):
 
 
 def test_the_sensor_reads_the_impact_later_through_the_tools_inertia(cfg):
-    rec, n = _head_on(_with_mount(cfg, 0.8))
+    # against a wall as stiff as the mount (1.5e6 N/m, the studied rigid fixture of
+    # docs/plant.md): the default sheet, 1.2e5 N/m, is far softer than the mount, and
+    # through it the tool and the arm stop almost together
+    c = layer(_with_mount(cfg, 0.8),
+              values={"plant.contact.stiffness": 1.5e6, "plant.contact.damping_s_per_m": 30.0})
+    rec, n = _head_on(c)
     arm_side = rec[:, [FX, FY]] @ n
     touch = int(np.flatnonzero(rec[:, PEN] > 0)[0])
     # the wall stops the tool first: its first lobe of contact force reaches the arm only

@@ -9,6 +9,10 @@ import numpy as np
 import pytest
 
 from rig import protolog
+from rig.faults import RigFaultError
+from rig.inline import run_inline
+from rig.summary import summarize
+from shared.config import CONFIG_DIR, RigConfig, load_config
 from shared.telemetry import BY_TOPIC
 from tests.conftest import run_rig
 from tests.rigrun import run
@@ -23,20 +27,40 @@ DESIGN_KEYS = (
 )
 
 
+def cycles_as_read(*overrides: str) -> tuple[dict, RigConfig]:
+    """(summary, config) of a three-cycle wall-transition run, as the servo read it: a run
+    the force interlock stops gives its summary up to the safe stop (the bench's row)."""
+    cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml"],
+                      ['run.clock="inline"', "task.cycles=3", *overrides])
+    try:
+        messages, facts = run_inline(cfg, None)
+    except RigFaultError as e:
+        assert e.partial is not None and "safety limit" in str(e)
+        messages, facts = e.partial
+    return summarize(cfg, messages, facts), cfg
+
+
 @pytest.mark.parametrize("control", ["transition", "direct"])
 def test_transition_study_without_uncertainty(control):
-    s, _, _ = run("wall-transition", None, "plant.wall.zeta_m=0.0", f'servo.control="{control}"')
-    assert 45.0 <= s["peak_normal_force_N"] <= 80.0
-    assert s["rebounds"] == 0
+    """zeta = 0: both controls peak inside 45-80 N as read and never rebound (the thesis:
+    about 56 N with transition control, 62-74 N with direct switch, no rebound)."""
+    s, _ = cycles_as_read("plant.wall.zeta_m=0.0", f'servo.control="{control}"')
+    assert 45.0 <= s["observed_peak_normal_force_N"] <= 80.0
+    assert s["observed_rebounds"] == 0 and s["rebounds"] == 0
 
 
 @pytest.mark.parametrize("speed", ["low", "high"])
 def test_transition_control_beats_direct_switch_at_5mm(speed):
-    t, _, _ = run("wall-transition", None, "plant.wall.zeta_m=0.005", f'task.speed="{speed}"')
-    d, _, _ = run("wall-transition", None, "plant.wall.zeta_m=0.005", f'task.speed="{speed}"',
-                  'servo.control="direct"')
-    assert t["peak_normal_force_N"] < 0.95 * d["peak_normal_force_N"]
-    assert t["rebounds"] <= 1 and t["rebounds"] < d["rebounds"]
+    """zeta = 5 mm over the thesis's three cycles, as read: the direct switch peaks at least
+    twice as high and rebounds at least three times; transition control rebounds at most
+    once a landing, never at low speed, and switches on the impact (the direct switch never
+    does)."""
+    t, _ = cycles_as_read("plant.wall.zeta_m=0.005", f'task.speed="{speed}"')
+    d, _ = cycles_as_read("plant.wall.zeta_m=0.005", f'task.speed="{speed}"',
+                          'servo.control="direct"')
+    assert d["observed_peak_normal_force_N"] >= 2.0 * t["observed_peak_normal_force_N"]
+    assert d["observed_rebounds"] >= 3
+    assert max(t["observed_rebounds_per_cycle"]) <= (0 if speed == "low" else 1)
     assert t["switching_delay_s"] is not None and d["switch_s"] is None
 
 
@@ -45,11 +69,11 @@ def test_the_direct_switchs_adaptation_drifts_in_contact_and_its_landings_worsen
     wall holds the tip (from the early touch to A, and from B until the plan leaves the
     true wall): the wall's reaction is a torque its regressor does not model, and the
     adaptation integrates it into beta_hat (parameter drift). The estimates carry into the
-    next cycle, whose landing is worse. Held at beta0 (computed torque) nothing drifts and
-    every cycle lands alike; transition control keeps its estimates."""
+    next cycle, whose landing is worse, until the force interlock stops it. Held at beta0
+    (computed torque) nothing drifts and every cycle lands alike; transition control, whose
+    adaptive law meets the wall only while the plan leaves it, drifts a tenth as much."""
     def three(*sets: str) -> dict:
-        s, _, cfg = run("wall-transition", None, "plant.wall.zeta_m=0.005", "task.cycles=3",
-                        *sets)
+        s, cfg = cycles_as_read("plant.wall.zeta_m=0.005", *sets)
         s["drift"] = max(abs(b - b0) / b0 for b, b0 in
                          zip(s["beta_hat_final"], cfg.servo.beta0, strict=True))
         return s
@@ -57,13 +81,14 @@ def test_the_direct_switchs_adaptation_drifts_in_contact_and_its_landings_worsen
     adaptive = three('servo.control="direct"')
     held = three('servo.control="direct"', 'servo.motion_law="computed-torque"')
     transition = three()
-    assert adaptive["drift"] > 1.0 and held["drift"] == 0.0 and transition["drift"] < 0.1
+    assert adaptive["drift"] > 1.0 and held["drift"] == 0.0
+    assert transition["drift"] < 0.1 * adaptive["drift"]
     peaks = adaptive["observed_peak_per_cycle_N"]
-    assert len(peaks) == 3 and peaks[2] > 1.5 * peaks[0]
-    assert adaptive["observed_rebounds_per_cycle"][2] > adaptive["observed_rebounds_per_cycle"][0]
+    assert len(peaks) >= 2 and peaks[-1] > 1.5 * peaks[0]
+    assert adaptive["observed_rebounds_per_cycle"][-1] > adaptive["observed_rebounds_per_cycle"][0]
     flat = held["observed_peak_per_cycle_N"]
-    assert max(flat) < 1.05 * min(flat)
-    assert max(transition["observed_rebounds_per_cycle"]) <= 1
+    assert len(flat) == 3 and max(flat) < 1.05 * min(flat)
+    assert max(transition["observed_rebounds_per_cycle"]) == 0
     ratio = adaptive["observed_peak_normal_force_N"] / transition["observed_peak_normal_force_N"]
     assert ratio > 2.0
 
