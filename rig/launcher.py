@@ -30,6 +30,7 @@ from plant.main import main as plant_main
 from rig.faults import Interrupted, RigFaultError, SetupError
 from rig.inline import check_timing, run_ticks, table_of
 from rig.scheduling import Background, OtherLoad, quiet
+from rig.stalls import Watch, per_processor
 from servo_dsp.main import main as servo_main
 from shared.board import Board
 from shared.boards import PROCESSORS, layouts
@@ -147,6 +148,9 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
         alone = quiet(others.share(pids))
         clock.contended.put(int(not alone))  # the lock-step waits' policy (scheduling.py)
         delay = cfg.wall.start_delay_s if cfg.run.clock == "wall" else 0.0
+        # what the machine gives the rig from the start instant on (rig/stalls.py)
+        watch = (Watch({p: proc.pid for p, proc in procs.items()})
+                 if cfg.run.clock == "wall" else None)
         clock.start_ns.write(np.int64(time.monotonic_ns() + int(delay * 1e9)))
         dog.restart(time.monotonic() + delay)  # they sleep until the start instant
         for p in PROCESSORS:
@@ -179,6 +183,7 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
                 if not got:
                     wait_until(lambda: False, 0.002, bell=bells["recorder"])
             raise
+        machine, kernel = watch.end() if watch is not None else (None, {})
         # every processor has said done: nothing more comes, so the log is finished here,
         # which ends the run's wall time (as inline: first tick to finished log; the PSS
         # read and the processors' exit below are the launcher's report and tear-down)
@@ -241,6 +246,8 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
              "pss_mb": pss, "counters": counters, "timing": timing}
     if timing:
         facts["lateness_s"] = {p: t["lateness_s"] for p, t in timing.items()}
+        facts["stalls"] = per_processor(timing, kernel)
+        facts["machine"] = machine
         facts["deadline_misses"] = {p: t["deadline_misses"] for p, t in timing.items()}
         facts["lost_records"] = sum(t.get("lost_records", 0) for t in timing.values())
         facts["dropped_samples"] = sum(t.get("dropped_samples", 0) for t in timing.values())

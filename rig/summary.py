@@ -548,6 +548,10 @@ class Summarizer:
             "noise_30_40Hz_N": noise,
             "deadline_misses": facts.get("deadline_misses", {}),
             "lateness_s": facts.get("lateness_s"),
+            "stall_threshold_s": (cfg.wall.stall_threshold_s if cfg.run.clock == "wall"
+                                  else None),
+            "stalls": facts.get("stalls"),
+            "machine": facts.get("machine"),
             "lost_records": facts.get("lost_records", 0),
             "dropped_samples": facts.get("dropped_samples", 0),
             "stale_reads": {"force_field": (facts.get("counters") or {}).get(

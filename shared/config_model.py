@@ -545,6 +545,9 @@ class WallClock(_Table):
                         "spins", "s", ge=0.0, le=0.01)
     start_delay_s: Float = key(0.05, "time from every process ready to t = 0", "s", ge=0.0,
                                le=10.0)
+    stall_threshold_s: Float = key(1.0e-3, "a wake-up later than this is part of a stall "
+                                   "(summary.json's stalls; the wall bench flags a contact "
+                                   "with one)", "s", gt=0.0, le=1.0)
 
 
 class Inject(_Table):

@@ -21,6 +21,8 @@ SPIN_NS = 20_000
 # must see the launcher's abort and send its zero torque within two periods of a fault.
 _NAP_S = 0.001
 _PR_SET_TIMERSLACK = 29
+# A wake-up later than this is part of a stall (wall.stall_threshold_s sets it per run).
+STALL_NS = 1_000_000
 
 
 def tighten_timer_slack(ns: int = 1_000) -> bool:
@@ -46,7 +48,7 @@ class Pacer:
     period's work is done (a miss if the next deadline has already passed)."""
 
     def __init__(self, start_ns: int, spin_ns: int = SPIN_NS, capacity: int = 1 << 18,
-                 aborted=lambda: False) -> None:  # noqa: ANN001
+                 aborted=lambda: False, stall_ns: int = STALL_NS) -> None:  # noqa: ANN001
         self.start_ns = start_ns
         self.spin_ns = spin_ns
         self.max_late = 0
@@ -55,6 +57,7 @@ class Pacer:
         self.wakeups = 0
         self.misses = 0
         self._aborted = aborted
+        self.stalls = Stalls(stall_ns)
 
     def now(self) -> int:
         """Rig time, ns."""
@@ -87,6 +90,8 @@ class Pacer:
 
     def _record(self, late: int) -> None:
         self.max_late = max(self.max_late, late)
+        if late > self.stalls.threshold_ns or self.stalls.peak_ns:
+            self.stalls.add(late)
         if self._n == self._late.size:  # keep a bounded, evenly thinned history
             self._late[: self._n // 2] = self._late[: self._n : 2]
             self._n //= 2
@@ -106,8 +111,45 @@ class Pacer:
         self.misses += 1
 
     def report(self) -> dict:
-        """{"lateness_s": {p50, p99, max}, "deadline_misses": n, "wakeups": n}."""
+        """{"lateness_s": {p50, p99, max}, "deadline_misses": n, "wakeups": n,
+        "stalls": Stalls.report()}."""
         late = self._late[: self._n] * 1e-9
         stats = ({"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
                   "max": self.max_late * 1e-9} if late.size else None)
-        return {"lateness_s": stats, "deadline_misses": self.misses, "wakeups": self.wakeups}
+        return {"lateness_s": stats, "deadline_misses": self.misses, "wakeups": self.wakeups,
+                "stalls": self.stalls.report()}
+
+
+class Stalls:
+    """The stretches in which a processor got no core when it was due: a run of
+    consecutive wake-ups later than threshold_ns is one stall, as long as the latest of
+    them (the first wake-up after a stall is the latest; those that catch up after it
+    are late by less). Counted as the wake-ups come, so no history is needed
+    (the lateness history is thinned on long runs)."""
+
+    def __init__(self, threshold_ns: int = 0) -> None:
+        self.threshold_ns = threshold_ns
+        self.count = 0
+        self.longest_ns = 0
+        self.total_ns = 0
+        self.peak_ns = 0  # the open stall's latest wake-up so far; 0: none open
+
+    def add(self, late_ns: int) -> None:
+        """One wake-up's lateness (Pacer calls it only in or into a stall)."""
+        if late_ns > self.threshold_ns:
+            self.peak_ns = max(self.peak_ns, late_ns)
+        elif self.peak_ns:
+            self._close()
+
+    def _close(self) -> None:
+        self.count += 1
+        self.longest_ns = max(self.longest_ns, self.peak_ns)
+        self.total_ns += self.peak_ns
+        self.peak_ns = 0
+
+    def report(self) -> dict:
+        """{count, longest_s, total_s} (an open stall counted as it stands)."""
+        if self.peak_ns:
+            self._close()
+        return {"count": self.count, "longest_s": self.longest_ns * 1e-9,
+                "total_s": self.total_ns * 1e-9}

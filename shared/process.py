@@ -395,8 +395,9 @@ class Peer:
                 self._launcher_gone()
             return abort.get() != 0
 
-        return Pacer(start_ns, int(round(self.spec.cfg.wall.spin_s * 1e9)),
-                     aborted=aborted)
+        wall = self.spec.cfg.wall
+        return Pacer(start_ns, int(round(wall.spin_s * 1e9)), aborted=aborted,
+                     stall_ns=int(round(wall.stall_threshold_s * 1e9)))
 
     def watermark(self, who: str) -> int:
         """who's watermark (one the table lets me read, or mine)."""

@@ -88,6 +88,16 @@ def test_a_short_wall_clock_run_keeps_the_rig_working_and_reports_its_deadlines(
     for late in s["lateness_s"].values():
         assert 0 <= late["p50"] <= late["p99"] <= late["max"]
     assert all(isinstance(n, int) and n >= 0 for n in s["deadline_misses"].values())
+    # each processor's stalls over the threshold, beside what the kernel and the machine
+    # say of the run (how many depends on this machine's load: not a test's business)
+    assert s["stall_threshold_s"] == cfg.wall.stall_threshold_s
+    assert set(s["stalls"]) == PROCESSORS
+    for p, st in s["stalls"].items():
+        assert st["longest_s"] <= st["total_s"] and st["longest_s"] <= s["lateness_s"][p]["max"]
+        assert (st["count"] == 0) == (st["total_s"] == 0)
+        assert st["longest_s"] == 0 or st["longest_s"] > cfg.wall.stall_threshold_s
+        assert st["run_queue_wait_s"] >= 0 and st["minor_faults"] >= 0
+    assert all(0 <= v <= 1 for v in s["machine"].values() if v is not None)
     # every tick ran and its torque never left before the DSP's modelled compute time
     tick = {k: np.concatenate([m[k] for _, m in messages["/servo/tick"]])
             for k in ("k", "out_ns")}
