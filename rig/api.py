@@ -396,8 +396,8 @@ class BenchOutcome:
     written: list[Path]
 
 
-def run_bench(kind: str, *, contacts: int = 20, force_rates: Sequence[float] | None = None,
-              cycles: int = 3,
+def run_bench(kind: str, *, contacts: int | None = None,
+              force_rates: Sequence[float] | None = None, cycles: int = 3,
               clock: str = "virtual", seed: int = 1,
               set: Mapping[str, Any] | Iterable[str] | None = None,  # noqa: A002
               config: Sequence[str | Path] = (), out: str | Path | None = None,
@@ -408,6 +408,8 @@ def run_bench(kind: str, *, contacts: int = 20, force_rates: Sequence[float] | N
     from rig import bench
 
     who = f"rig bench {kind}"
+    if contacts is None:
+        contacts = bench.default_contacts(clock)
     if clock not in CLOCKS:
         raise UsageError(f"{who}: unknown clock {clock!r}; valid: " + ", ".join(CLOCKS))
     sets = [*_overrides(set), f"run.clock={clock}"]
@@ -468,13 +470,14 @@ def _frame_of(rows: list[dict], who: str) -> pd.DataFrame:
     return _pandas(who).json_normalize(rows)
 
 
-def bench_modes(contacts: int = 20, force_rates: Sequence[float] | None = None, *,
+def bench_modes(contacts: int | None = None, force_rates: Sequence[float] | None = None, *,
                 clock: str = "virtual", seed: int = 1,
                 set: Mapping[str, Any] | Iterable[str] | None = None,  # noqa: A002
                 config: Sequence[str | Path] = (), out: str | Path | None = None
                 ) -> pd.DataFrame:
-    """`rig bench modes`: the integration modes over `contacts` jittered contacts each,
-    one row per mode (and force rate); out given, its files are written there too."""
+    """`rig bench modes`: the integration modes over `contacts` jittered contacts each
+    (None: 20, or 8 under the wall clock, whose runs take real time), one row per mode
+    (and force rate); out given, its files are written there too."""
     _pandas("rig.bench_modes")
     res = run_bench("modes", contacts=contacts, force_rates=force_rates, clock=clock,
                     seed=seed, set=set, config=config, out=out)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from rig.faults import RigFaultError
+from rig.stalls import flag
 from rig.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
 from shared.config import RigConfig, layer, run_config
 
@@ -33,6 +34,16 @@ SETTLE_S = 1.6  # run this long after the planned first touch: impact, rise, 1 s
 TRANSIENT_S = (-0.02, 0.30)  # the force transient kept for the overlay, around the touch
 TRANSIENT_STEP_S = 2e-4
 TOLERANCE_S = 5e-5  # measured figures within this of a formula bound count as inside
+CONTACTS = 20  # contacts per mode by default
+# Under the wall clock each contact takes its rig time in real time, 5.6 s (a 4 s approach
+# and 1.6 s of contact), so 20 contacts of 5 modes are over 9 minutes; 8 keep the bench
+# within 5.
+WALL_CONTACTS = 8
+
+
+def default_contacts(clock: str) -> int:
+    """Contacts per mode when the user gives none: fewer where they run in real time."""
+    return WALL_CONTACTS if clock == "wall" else CONTACTS
 
 Runner = Callable[[dict], tuple[dict, dict]]
 
@@ -104,6 +115,9 @@ class Contact:
     transient_t: np.ndarray  # s since the true first touch
     transient_f: np.ndarray  # true normal force, N
     steady_f: np.ndarray     # the force the servo read, once per tick, in steady contact
+    # wall clock: the run's stalls over wall.stall_threshold_s (rig.stalls.flag), None
+    # without one: a contact that stalled says more about the machine than the mode
+    stall: dict | None = None
 
 
 def _contact(cfg: RigConfig, messages: dict, facts: dict) -> Contact:
@@ -123,7 +137,7 @@ def _contact(cfg: RigConfig, messages: dict, facts: dict) -> Contact:
     cons = np.flatnonzero(law == CONSTRAINED)
     steady = cons[tick["t_ns"][cons] >= tick["t_ns"][cons[0]] + 0.5e9] if cons.size else cons
     return Contact(s, delays, ages, measured_filter_delay_s(cfg, tick), grid, f,
-                   tick["f_n"][steady].astype(float))
+                   tick["f_n"][steady].astype(float), flag(s))
 
 
 @dataclass
@@ -264,8 +278,53 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
             "force_rise_time_s": _median(x.summary["force_rise_time_s"] for x in c),
             "force_overshoot_pct": _median(x.summary["force_overshoot_pct"] for x in c),
             "noise_30_40Hz_N": _median(x.summary["noise_30_40Hz_N"] for x in c),
+            **_stall_fields(r),
         })
     return rows
+
+
+def _stall_fields(r: ModeResult) -> dict:
+    """Wall clock: which contacts' runs held a stall (rig/stalls.py) and how bad the
+    machine was; nothing under the lock-step clocks, which have no stalls."""
+    if r.cfg.run.clock != "wall":
+        return {}
+    flags = [x.stall for x in r.contacts]
+    hit = [f for f in flags if f is not None]
+
+    def worst(key: str) -> float | None:
+        v = [x.summary["machine"][key] for x in r.contacts
+             if (x.summary.get("machine") or {}).get(key) is not None]
+        return max(v) if v else None
+
+    return {"stall_threshold_s": r.cfg.wall.stall_threshold_s,
+            "contacts_stalled": [f is not None for f in flags],
+            "stalls": sum(f["stalls"] for f in hit),
+            "longest_stall_s": max((f["longest_s"] for f in hit), default=0.0),
+            "stolen_share_max": worst("stolen_share"),
+            "others_share_max": worst("others_share")}
+
+
+def reliability(rows: Sequence[dict]) -> str:
+    """Beside a wall-clock comparison of these rows: "" if no contact of theirs stalled,
+    else "unreliable: ..." with how many contacts stalled and the machine's worst shares.
+    The rule: a contact whose run held a wake-up later than wall.stall_threshold_s on any
+    processor measured the machine, not the mode."""
+    rows = [r for r in rows if "contacts_stalled" in r]
+    n = sum(sum(r["contacts_stalled"]) for r in rows)
+    if not rows or n == 0:
+        return ""
+    total = sum(len(r["contacts_stalled"]) for r in rows)
+    t_ms = rows[0]["stall_threshold_s"] * 1e3
+    longest = max(r["longest_stall_s"] for r in rows) * 1e3
+
+    def share(key: str) -> str:
+        v = [r[key] for r in rows if r[key] is not None]
+        return "-" if not v else f"{100 * max(v):.1f} %"
+
+    return (f" [unreliable: {n} of {total} contacts stalled ({sum(r['stalls'] for r in rows)}"
+            f" stalls over {t_ms:g} ms, longest {longest:.1f} ms); stolen up to "
+            f"{share('stolen_share_max')}, other programs up to {share('others_share_max')}"
+            " of the cores]")
 
 
 TRANSITION_ZETAS_M = (0.0, 0.0025, 0.005, 0.0075)
@@ -400,7 +459,8 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
     if m1 and m2 and m1["sample_delay_s"] and m2["sample_delay_s"]:
         a, b = m2["sample_delay_s"]["p50"], m1["sample_delay_s"]["p50"]
         out.append(f"mode 2 at {m2['force_rate_hz']:.0f} Hz: sample delay p50 {a * 1e3:.2f} ms"
-                   f" vs mode 1 {b * 1e3:.2f} ms ({'lower' if a < b else 'NOT lower'})")
+                   f" vs mode 1 {b * 1e3:.2f} ms ({'lower' if a < b else 'NOT lower'})"
+                   + reliability([m1, m2]))
     if 3 in default and len(default) > 1:
         fd = {m: r["filter_delay_s"] for m, r in default.items() if r["filter_delay_s"] is not None}
         nz = {m: r["noise_30_40Hz_N"] for m, r in default.items()
@@ -409,19 +469,32 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
         quiet = min(nz, key=nz.get) if nz else None
         # with modes left out, say which were compared: "as the thesis" of two is not of five
         among = f" among modes {', '.join(map(str, sorted(default)))} only" if missing else ""
+        flagged = reliability(list(default.values()))
         out.append(f"largest filter delay{among}: mode {big} ({fd[big] * 1e3:.2f} ms); mode 3 "
                    f"{fd.get(3, float('nan')) * 1e3:.2f} ms"
-                   f" ({'as the thesis' if big == 3 else 'NOT mode 3'})")
+                   f" ({'as the thesis' if big == 3 else 'NOT mode 3'})" + flagged)
         same = "as the thesis" if quiet == 3 else "NOT mode 3"
         out.append(f"smallest 30-40 Hz content{among}: mode {quiet} ({nz[quiet]:.4f} N); "
-                   f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})")
+                   f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})" + flagged)
     m4, m5 = default.get(4), default.get(5)
     if m4 and m5 and m4["switching_delays_s"] and m5["switching_delays_s"]:
         out.append("mode 5 vs mode 4 on the same contacts: "
                    + _paired("switching delay", m5["switching_delays_s"],
                              m4["switching_delays_s"], 1e3, "ms", "shorter")
                    + "; " + _paired("peak", m5["peak_normal_forces_N"],
-                                    m4["peak_normal_forces_N"], 1.0, "N", "lower"))
+                                    m4["peak_normal_forces_N"], 1.0, "N", "lower")
+                   + reliability([m4, m5]))
+        flagged = reliability([m4, m5])
+        if flagged:  # the same comparison on the contacts that stalled in neither mode
+            keep = [not (a or b) for a, b in zip(m4["contacts_stalled"],
+                                                  m5["contacts_stalled"], strict=True)]
+
+            def kept(x: Sequence) -> list:
+                return [v for v, k in zip(x, keep, strict=True) if k]
+
+            out.append("mode 5 vs mode 4 on the contacts that stalled in neither: "
+                       + _paired("switching delay", kept(m5["switching_delays_s"]),
+                                 kept(m4["switching_delays_s"]), 1e3, "ms", "shorter"))
     for (m, rate), r4 in by.items():  # mode 5 against 4 at each swept rate
         r5 = by.get((5, rate))
         if m == 4 and r5 and rate != own[4]:

@@ -184,8 +184,9 @@ def _add_bench(sub) -> None:  # noqa: ANN001 - argparse's private subparsers typ
         "and whether the measurement falls inside them) and the thesis's findings as "
         "measured; writes modes.json, modes.csv, modes.md, transients.png and spectra.png "
         "to --out.")
-    modes.add_argument("--contacts", type=_positive_int(), default=20, metavar="N",
-                       help="contacts per mode and force rate (default 20)")
+    modes.add_argument("--contacts", type=_positive_int(), metavar="N",
+                       help="contacts per mode and force rate (default 20; 8 with --clock "
+                       "wall, whose every contact takes its 5.6 s of rig time in real time)")
     modes.add_argument("--force-rates", metavar="HZ,HZ,...",
                        type=_rate_list, help="run modes 2, 4 and 5 at each of these force "
                        "rates (e.g. 250,1000,3000) instead of their configured one")
@@ -424,6 +425,15 @@ def _cmd_run(args: argparse.Namespace) -> int:
             if late:
                 print(f"    {p:<16} {late['p50'] * 1e3:.3f} / {late['p99'] * 1e3:.3f} / "
                       f"{late['max'] * 1e3:.2f}, {summary['deadline_misses'].get(p, 0)}")
+        stalls, machine = summary.get("stalls") or {}, summary.get("machine") or {}
+        if stalls:
+            t_ms = summary["stall_threshold_s"] * 1e3
+            print(f"  stalls over {t_ms:g} ms  " + ", ".join(
+                f"{p} {st['count']} (longest {st['longest_s'] * 1e3:.1f} ms)"
+                for p, st in stalls.items()))
+            shares = [(k, machine.get(f"{k}_share")) for k in ("stolen", "others", "recorder")]
+            print("  of the cores       " + ", ".join(
+                f"{k} {100 * v:.1f} %" for k, v in shares if v is not None))
     print(f"  log: {out / 'run.mcap'}, summary: {out / 'summary.json'}")
     return 0
 
@@ -434,8 +444,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from rig import bench
 
     rates = getattr(args, "force_rates", None)
-    contacts = getattr(args, "contacts", 0)
+    contacts = getattr(args, "contacts", None)
     if args.bench == "modes":
+        if contacts is None:
+            contacts = bench.default_contacts(args.clock)
         total = contacts * len(bench.modes_plan(rates))
     else:
         total = 2 * 2 * len(bench.TRANSITION_ZETAS_M)

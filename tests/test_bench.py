@@ -190,3 +190,34 @@ def test_a_bench_table_names_a_plug_in_law_and_not_the_thesiss_own():
     plug = bench.transition_markdown([{**row, "law": "mylaws.impedance:Impedance"}])
     assert own.startswith("| speed |")
     assert plug.splitlines()[0].startswith("Control law: mylaws.impedance:Impedance")
+
+
+def _wall(row: dict, stalled: list[bool], stalls: int = 0, longest: float = 0.0,
+          stolen: float | None = 0.0, others: float | None = 0.1) -> dict:
+    return {**row, "stall_threshold_s": 1e-3, "contacts_stalled": stalled, "stalls": stalls,
+            "longest_stall_s": longest, "stolen_share_max": stolen, "others_share_max": others}
+
+
+def test_a_wall_comparison_whose_contacts_stalled_says_it_is_unreliable():
+    m4 = _wall(_row(4, 2000.0, switching_delays_s=[5e-3, 4e-3, 8e-3]), [False, False, True],
+               stalls=3, longest=12e-3, stolen=0.004, others=0.45)
+    m5 = _wall(_row(5, 2000.0, switching_delays_s=[4e-3, 4e-3, 4e-3]), [False, True, False],
+               stalls=1, longest=2e-3)
+    f = bench.mode_findings([_row(1, 250.0), m4, m5])
+    paired = next(x for x in f if x.startswith("mode 5 vs mode 4 on the same contacts"))
+    assert paired.endswith("[unreliable: 2 of 6 contacts stalled (4 stalls over 1 ms, longest "
+                           "12.0 ms); stolen up to 0.4 %, other programs up to 45.0 % of the "
+                           "cores]")
+    # and again on the contacts that stalled in neither mode: the first alone
+    clean = next(x for x in f if x.startswith("mode 5 vs mode 4 on the contacts that stalled"))
+    assert "shorter in 1, equal in 0, longer in 0 of 1" in clean
+    # no stall, no flag; the lock-step clocks' rows have no stall fields at all
+    calm = [_wall(_row(4, 2000.0), [False, False]), _wall(_row(5, 2000.0), [False, False])]
+    assert bench.reliability(calm) == "" and bench.reliability([_row(4, 2000.0)]) == ""
+    assert not any("unreliable" in x or "stalled in neither" in x
+                   for x in bench.mode_findings([_row(1, 250.0), *calm]))
+
+
+def test_the_wall_bench_runs_fewer_contacts_by_default():
+    assert bench.default_contacts("wall") < bench.default_contacts("virtual") \
+        == bench.default_contacts("inline") == 20
