@@ -219,11 +219,14 @@ def bench_modes(runner: Runner, contacts: int, seed: int, rates: Sequence[float]
     return results
 
 
-def _stats(x: Iterable[float | None]) -> dict | None:
+def _stats(x: Iterable[float | None], p99: bool = False) -> dict | None:
     v = np.array([float(a) for a in x if a is not None and math.isfinite(a)])
     if v.size == 0:
         return None
-    return {"min": float(v.min()), "p50": float(np.median(v)), "max": float(v.max())}
+    out = {"min": float(v.min()), "p50": float(np.median(v)), "max": float(v.max())}
+    if p99:  # over every tick: the tail a quiet machine's wall clock must keep close
+        out["p99"] = float(np.percentile(v, 99))
+    return out
 
 
 def _median(x: Iterable[float | None]) -> float | None:
@@ -253,7 +256,7 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
     rows = []
     for r in results:
         c = r.contacts
-        sample = _stats(np.concatenate([x.sample_delays for x in c]))
+        sample = _stats(np.concatenate([x.sample_delays for x in c]), p99=True)
         age = _stats(np.concatenate([x.force_ages for x in c]))
         switch = _stats(x.summary["switching_delay_s"] for x in c)
         formula = thesis_delays_s(r.cfg)
@@ -476,6 +479,16 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
         same = "as the thesis" if quiet == 3 else "NOT mode 3"
         out.append(f"smallest 30-40 Hz content{among}: mode {quiet} ({nz[quiet]:.4f} N); "
                    f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})" + flagged)
+    walls = [r for r in rows if "contacts_stalled" in r and "p99" in (r["sample_delay_s"] or {})]
+    if walls:  # the wall clock's own line: its delays beside the stalls behind them
+        t_ms = walls[0]["stall_threshold_s"] * 1e3
+        out.append(f"wall clock, sample delay p50 / p99 and contacts with a stall over "
+                   f"{t_ms:g} ms, by mode: " + "; ".join(
+                       f"{r['mode']} at {r['force_rate_hz']:.0f} Hz "
+                       f"{r['sample_delay_s']['p50'] * 1e3:.2f} / "
+                       f"{r['sample_delay_s']['p99'] * 1e3:.2f} ms, "
+                       f"{sum(r['contacts_stalled'])} of {len(r['contacts_stalled'])}"
+                       for r in walls))
     m4, m5 = default.get(4), default.get(5)
     if m4 and m5 and m4["switching_delays_s"] and m5["switching_delays_s"]:
         out.append("mode 5 vs mode 4 on the same contacts: "

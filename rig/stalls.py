@@ -5,8 +5,9 @@ wall.stall_threshold_s) say that it got no core when it was due, not why. The ke
 why, in figures read at the start instant and again once every processor has finished:
 - the machine: the hypervisor's stolen time (/proc/stat's steal column: the VM's cores
   were not running at all; 0 on bare metal), what other programs took of the cores
-  (rig.scheduling.OtherLoad) and what the launcher itself took (the recorder's decoding
-  and the MCAP writer's compression), each as a share of the cores' time;
+  (rig.scheduling.OtherLoad), what the launcher itself took (the recorder's decoding and
+  the MCAP writer's compression) and what the four processors took, each as a share of
+  the cores' time;
 - each processor: how long it waited on a run queue, ready but without a core
   (/proc/PID/schedstat), how often the scheduler took its core from it (involuntary
   context switches) and its page faults (a major one reads the disk).
@@ -75,21 +76,25 @@ class Watch:
         self._procs = {p: process_times(pid) for p, pid in self.pids.items()}
 
     def end(self) -> tuple[dict, dict[str, dict]]:
-        """({stolen_share, others_share, recorder_share}, {processor: {run_queue_wait_s,
-        involuntary_switches, minor_faults, major_faults}}) over the run; a figure /proc
-        did not give is None."""
+        """({stolen_share, others_share, recorder_share, rig_share}, {processor:
+        {run_queue_wait_s, involuntary_switches, minor_faults, major_faults}}) over the
+        run; a figure /proc did not give is None."""
         cpu = cpu_times()
         me = process_times("self")
+        now = {p: process_times(pid) for p, pid in self.pids.items()}
         machine = {"stolen_share": stolen_share(self._cpu, cpu),
                    "others_share": self._load.share(self.pids.values()),
-                   "recorder_share": None}
-        if cpu is not None and self._cpu is not None and me and self._self \
-                and cpu[0] > self._cpu[0]:
-            machine["recorder_share"] = ((me["cpu_ticks"] - self._self["cpu_ticks"])
-                                         / (cpu[0] - self._cpu[0]))
+                   "recorder_share": None, "rig_share": None}
+        if cpu is not None and self._cpu is not None and cpu[0] > self._cpu[0]:
+            span = cpu[0] - self._cpu[0]
+            if me and self._self:
+                machine["recorder_share"] = (me["cpu_ticks"] - self._self["cpu_ticks"]) / span
+            if all(now.values()) and all(self._procs.values()):
+                machine["rig_share"] = sum(now[p]["cpu_ticks"] - self._procs[p]["cpu_ticks"]
+                                           for p in now) / span
         kernel = {}
-        for p, pid in self.pids.items():
-            a, b = self._procs.get(p), process_times(pid)
+        for p in self.pids:
+            a, b = self._procs.get(p), now[p]
             kernel[p] = None if a is None or b is None else {
                 "run_queue_wait_s": (b["wait_ns"] - a["wait_ns"]) * 1e-9,
                 "involuntary_switches": b["involuntary"] - a["involuntary"],
@@ -103,10 +108,10 @@ def per_processor(timing: Mapping[str, dict], kernel: Mapping[str, dict | None]
     """summary.json's stalls: each processor's {count, longest_s, total_s} (its pacer's)
     and what the kernel says of it over the run."""
     out = {}
-    for p, t in timing.items():
-        if t.get("stalls") is None:
-            continue
-        out[p] = {**t["stalls"], **(kernel.get(p) or {})}
+    for p in (*kernel, *(q for q in timing if q not in kernel)):  # the launcher's order
+        t = timing.get(p) or {}
+        if t.get("stalls") is not None:
+            out[p] = {**t["stalls"], **(kernel.get(p) or {})}
     return out
 
 

@@ -85,9 +85,11 @@ def test_bench_modes_runs_every_mode_and_writes_its_table_csv_json_and_pictures(
         for key in ("force_rate_hz", "contacts", "filter_delay_s", "peak_normal_force_N",
                     "force_rise_time_s", "force_overshoot_pct", "noise_30_40Hz_N"):
             assert key in row
+        assert set(row["switching_delay_s"]) == {"min", "p50", "max"}
+        assert set(row["sample_delay_s"]) == {"min", "p50", "p99", "max"}
         for key in ("sample_delay_s", "switching_delay_s"):
-            assert set(row[key]) == {"min", "p50", "max"}
-            assert row[key]["min"] <= row[key]["p50"] <= row[key]["max"]
+            d = row[key]
+            assert d["min"] <= d["p50"] <= d.get("p99", d["p50"]) <= d["max"]
         for key in ("formula_sample_delay_s", "formula_switching_delay_s"):
             lo, hi = row[key]
             assert 0 <= lo <= hi
@@ -208,9 +210,14 @@ def test_a_wall_comparison_whose_contacts_stalled_says_it_is_unreliable():
     assert paired.endswith("[unreliable: 2 of 6 contacts stalled (4 stalls over 1 ms, longest "
                            "12.0 ms); stolen up to 0.4 %, other programs up to 45.0 % of the "
                            "cores]")
+    assert not any(x.startswith("wall clock, sample delay") for x in f)  # no p99 given
     # and again on the contacts that stalled in neither mode: the first alone
     clean = next(x for x in f if x.startswith("mode 5 vs mode 4 on the contacts that stalled"))
     assert "shorter in 1, equal in 0, longer in 0 of 1" in clean
+    line = next(x for x in bench.mode_findings(
+        [_wall(_row(2, 4000.0, sample_delay_s={"p50": 1e-3, "p99": 3e-3}), [True, False])])
+        if x.startswith("wall clock"))
+    assert line.endswith("by mode: 2 at 4000 Hz 1.00 / 3.00 ms, 1 of 2")
     # no stall, no flag; the lock-step clocks' rows have no stall fields at all
     calm = [_wall(_row(4, 2000.0), [False, False]), _wall(_row(5, 2000.0), [False, False])]
     assert bench.reliability(calm) == "" and bench.reliability([_row(4, 2000.0)]) == ""
