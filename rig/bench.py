@@ -118,6 +118,7 @@ class Contact:
     # wall clock: the run's stalls over wall.stall_threshold_s (rig.stalls.flag), None
     # without one: a contact that stalled says more about the machine than the mode
     stall: dict | None = None
+    index: int = 0  # which contact of its mode (contact i is the same in every mode)
 
 
 def _contact(cfg: RigConfig, messages: dict, facts: dict) -> Contact:
@@ -148,6 +149,8 @@ class ModeResult:
     rate_hz: float
     cfg: RigConfig
     contacts: list[Contact] = field(default_factory=list)
+    # wall clock: contact i ended in a safe stop (why); its figures are missing
+    faulted: dict[int, str] = field(default_factory=dict)
 
 
 def mode_config(mode: int, rate_hz: float | None, overrides: Sequence[str] = (),
@@ -207,14 +210,28 @@ def bench_modes(runner: Runner, contacts: int, seed: int, rates: Sequence[float]
         if duration is None:
             duration = _touch_time_s(base) + SETTLE_S
         res = ModeResult(mode, base.force_dsp.rate_hz, base)
+        last_fault: RigFaultError | None = None
         for i in range(contacts):
             # the user's --set last: it may shorten or lengthen the runs, for one
             cfg = mode_config(mode, rate, [*contact_overrides(base, i, seed),
                                            f"run.duration_s={duration}", *overrides], files)
-            messages, facts = runner(cfg)
-            res.contacts.append(_contact(cfg, messages, facts))
+            try:
+                messages, facts = runner(cfg)
+            except RigFaultError as e:
+                # under the wall clock a machine that starves the rig (the plant behind
+                # real time) trips the servo's interlocks: that contact measured the
+                # machine, so it is counted and said, and the bench goes on
+                if cfg.run.clock != "wall":
+                    raise
+                res.faulted[i] = str(e)
+                last_fault = e
+            else:
+                res.contacts.append(_contact(cfg, messages, facts))
+                res.contacts[-1].index = i
             if tick is not None:
                 tick()
+        if last_fault is not None and not res.contacts:  # every contact faulted
+            raise last_fault
         results.append(res)
     return results
 
@@ -273,8 +290,8 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
             "switching_delay_vs_formula": verdict(switch, formula["switching_delay_s"]),
             "filter_delay_s": _median(np.concatenate([x.filter_delays for x in c])),
             "filter_group_delay_s": filter_delay_s(r.cfg),
-            "switching_delays_s": [x.summary["switching_delay_s"] for x in c],
-            "peak_normal_forces_N": peaks,
+            "switching_delays_s": _by_contact(r, [x.summary["switching_delay_s"] for x in c]),
+            "peak_normal_forces_N": _by_contact(r, peaks),
             "peak_normal_force_N": _median(peaks),
             "peak_normal_force_range_N": [float(min(peaks)), float(max(peaks))],
             "rebounds_max": max(x.summary["rebounds"] for x in c),
@@ -286,6 +303,15 @@ def mode_rows(results: Sequence[ModeResult]) -> list[dict]:
     return rows
 
 
+def _by_contact(r: ModeResult, values: Sequence) -> list:
+    """The completed contacts' values at their contact's index, None for a faulted one:
+    the lists that pair contact i of one mode with contact i of another."""
+    out = [None] * (len(r.contacts) + len(r.faulted))
+    for x, v in zip(r.contacts, values, strict=True):
+        out[x.index] = v
+    return out
+
+
 def _stall_fields(r: ModeResult) -> dict:
     """Wall clock: which contacts' runs held a stall (rig/stalls.py) and how bad the
     machine was; nothing under the lock-step clocks, which have no stalls."""
@@ -293,6 +319,8 @@ def _stall_fields(r: ModeResult) -> dict:
         return {}
     flags = [x.stall for x in r.contacts]
     hit = [f for f in flags if f is not None]
+    # a contact that ended in a safe stop counts as stalled
+    stalled = [True if s is None else s for s in _by_contact(r, [f is not None for f in flags])]
 
     def worst(key: str) -> float | None:
         v = [x.summary["machine"][key] for x in r.contacts
@@ -300,7 +328,8 @@ def _stall_fields(r: ModeResult) -> dict:
         return max(v) if v else None
 
     return {"stall_threshold_s": r.cfg.wall.stall_threshold_s,
-            "contacts_stalled": [f is not None for f in flags],
+            "contacts_stalled": stalled,
+            "contacts_faulted": {str(i): why for i, why in sorted(r.faulted.items())},
             "stalls": sum(f["stalls"] for f in hit),
             "longest_stall_s": max((f["longest_s"] for f in hit), default=0.0),
             "stolen_share_max": worst("stolen_share"),
@@ -317,6 +346,8 @@ def reliability(rows: Sequence[dict]) -> str:
     if not rows or n == 0:
         return ""
     total = sum(len(r["contacts_stalled"]) for r in rows)
+    faulted = sum(len(r.get("contacts_faulted") or {}) for r in rows)
+    into = f", {faulted} of them into a safe stop" if faulted else ""
     t_ms = rows[0]["stall_threshold_s"] * 1e3
     longest = max(r["longest_stall_s"] for r in rows) * 1e3
 
@@ -324,7 +355,8 @@ def reliability(rows: Sequence[dict]) -> str:
         v = [r[key] for r in rows if r[key] is not None]
         return "-" if not v else f"{100 * max(v):.1f} %"
 
-    return (f" [unreliable: {n} of {total} contacts stalled ({sum(r['stalls'] for r in rows)}"
+    return (f" [unreliable: {n} of {total} contacts stalled{into} ("
+            f"{sum(r['stalls'] for r in rows)}"
             f" stalls over {t_ms:g} ms, longest {longest:.1f} ms); stolen up to "
             f"{share('stolen_share_max')}, other programs up to {share('others_share_max')}"
             " of the cores]")
@@ -489,6 +521,10 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
                        f"{r['sample_delay_s']['p99'] * 1e3:.2f} ms, "
                        f"{sum(r['contacts_stalled'])} of {len(r['contacts_stalled'])}"
                        for r in walls))
+    for r in rows:  # the wall clock's contacts that ended in a safe stop, and why
+        for i, why in (r.get("contacts_faulted") or {}).items():
+            out.append(f"mode {r['mode']} at {r['force_rate_hz']:.0f} Hz, contact {i}: left "
+                       f"out, it ended in a safe stop under the wall clock ({why})")
     m4, m5 = default.get(4), default.get(5)
     if m4 and m5 and m4["switching_delays_s"] and m5["switching_delays_s"]:
         out.append("mode 5 vs mode 4 on the same contacts: "

@@ -12,7 +12,7 @@ import pytest
 from rig import bench
 from rig.faults import RigFaultError
 from rig.summary import summarize
-from shared.config import CONFIG_DIR, RigConfig, load_config
+from shared.config import CONFIG_DIR, RigConfig, layer, load_config
 from tests.conftest import run_rig
 
 MS = 1e-3
@@ -228,3 +228,29 @@ def test_a_wall_comparison_whose_contacts_stalled_says_it_is_unreliable():
 def test_the_wall_bench_runs_fewer_contacts_by_default():
     assert bench.default_contacts("wall") < bench.default_contacts("virtual") \
         == bench.default_contacts("inline") == 20
+
+
+def test_a_wall_contact_that_ends_in_a_safe_stop_is_left_out_and_said():
+    """Under the wall clock a machine that starves the rig trips the servo's interlocks:
+    the bench counts that contact, says why, pairs the rest, and goes on; under a
+    lock-step clock a fault is the rig's own and ends the bench."""
+    from rig.inline import run_inline
+
+    def runner(cfg):  # noqa: ANN001, ANN202 - the real run, inline; mode 4's second faults
+        if cfg.mode.number == 4 and cfg.run.seed % 1000 == 1:
+            raise RigFaultError("servo_dsp", "servo_dsp safe stop: stale resolver readings")
+        return run_inline(layer(cfg, values={"run.clock": "inline"}), None)
+
+    results = bench.bench_modes(runner, 2, 1, None, ["run.clock=wall"])
+    rows = bench.mode_rows(results)
+    m4, m5 = rows[3], rows[4]
+    assert m4["contacts"] == 1 and m4["contacts_faulted"] == {
+        "1": "servo_dsp safe stop: stale resolver readings"}
+    assert m4["contacts_stalled"] == [False, True] and m5["contacts_stalled"] == [False, False]
+    assert m4["switching_delays_s"][1] is None and len(m5["switching_delays_s"]) == 2
+    f = bench.mode_findings(rows)
+    assert any(x.startswith("mode 4 at 2000 Hz, contact 1: left out") for x in f)
+    paired = next(x for x in f if x.startswith("mode 5 vs mode 4 on the same contacts"))
+    assert "unreliable: 1 of 4 contacts stalled, 1 of them into a safe stop" in paired
+    with pytest.raises(RigFaultError):
+        bench.bench_modes(runner, 2, 1, None, ["run.clock=virtual"])
