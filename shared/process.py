@@ -41,6 +41,9 @@ _SHARE_S = 0.0003
 # fills, and the servo waits there, and must still see the death within a period.
 _ROOM_LOOK_S = 0.05
 _EXIT_LOOK_S = 0.001
+# When the launcher is gone the processors that do not watch it (all but the servo) wait
+# this long before they unlink the boards and exit: the servo's zero torque goes first.
+_ORPHAN_YIELD_S = 0.02
 
 
 def peak_rss_mib() -> float:
@@ -528,6 +531,12 @@ class Peer:
         for hook in self.on_orphan:
             with contextlib.suppress(BaseException):
                 hook(seen_ns)
+        if self._launcher_exit is None:
+            # the kernel tells every processor at once, and four of them tearing down on
+            # two cores can keep the servo off a core for a slice (a 12 ms case among 26
+            # kills): those that do not watch the launcher (all but the servo, whose zero
+            # torque is the one thing to do now) let it go first
+            time.sleep(_ORPHAN_YIELD_S)
         for name in self.spec.names.values():
             with contextlib.suppress(BaseException):
                 remove(name)
