@@ -322,7 +322,15 @@ def _cmd_impact(args: argparse.Namespace) -> int:
                 rows = sweep(cfg, on_result=lambda _r: bar.update())
             except ImpactError as e:
                 raise UsageError(f"rig impact: {e}") from None
-        print(json.dumps(rows, indent=2) if args.json else format_table(rows))
+        if args.json:
+            print(json.dumps(rows, indent=2))
+        else:
+            from rig.impact import sweep_findings
+
+            print(format_table(rows))
+            print()
+            for line in sweep_findings(rows, cfg.force_dsp.safety_limit_N):
+                print(f"- {line}")
         return 0
     try:
         row = run_impact(cfg, args.speed, args.angle, args.elbow)

@@ -12,8 +12,9 @@ thesis's figures, the same jump has the sign of -t^T H n.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -162,3 +163,41 @@ def sweep(cfg: RigConfig, on_result: Callable[[dict], None] | None = None) -> li
         if on_result is not None:
             on_result(r)
     return results
+
+
+def sweep_findings(rows: Sequence[dict], limit_N: float) -> list[str]:
+    """The thesis's free-impact statements (section 5.3.1) against a sweep's rows, one
+    line each, saying whether each holds (docs/plant.md, "The free impact against the
+    thesis")."""
+    def verdict(ok: bool) -> str:
+        return "holds" if ok else "does NOT hold"
+
+    read = [r["observed_peak_force_N"] for r in rows]
+    over = sum(f > limit_N for f in read)
+    out = [f"safety limit: read peaks {min(read):.0f}-{max(read):.0f} N, {over} of {len(rows)} "
+           f"over the force DSP's {limit_N:.0f} N (thesis: every impact at these speeds "
+           f"stayed under it): {verdict(over == 0)}"]
+    drops = sum(abs(r["v_n_after"]) < abs(r["v_n_before"]) for r in rows)
+    out.append(f"normal speed drops at the impact in {drops} of {len(rows)} "
+               f"(thesis: always): {verdict(drops == len(rows))}")
+    slow = min(rows, key=lambda r: abs(r["v_n_before"]))
+    bouncing = sum(r["bounces"] > 0 for r in rows)
+    out.append(f"no bounce below a small normal speed: the slowest normal approach "
+               f"({abs(slow['v_n_before']):.3f} m/s) bounces {slow['bounces']} time(s), "
+               f"restitution {slow['restitution']:.2f}; {bouncing} of {len(rows)} bounce "
+               f"(thesis: the slow ones do not): {verdict(slow['bounces'] == 0)}")
+    series: dict[tuple[float, str], list[tuple[float, float]]] = {}
+    for r in rows:
+        series.setdefault((r["angle_deg"], r["elbow"]), []).append(
+            (r["speed_mps"], -r["energy_drop_ratio"]))
+    grows = [all(b > a for a, b in itertools.pairwise(d for _, d in sorted(v)))
+             for v in series.values() if len(v) > 1]
+    if grows:
+        out.append(f"the kinetic-energy drop ratio grows with the approach speed in "
+                   f"{sum(grows)} of {len(grows)} (angle, elbow) series (thesis: it grows): "
+                   f"{verdict(all(grows))}")
+    else:
+        out.append("the kinetic-energy drop ratio against the approach speed: one speed "
+                   "only, nothing to compare")
+    return out
+

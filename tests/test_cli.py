@@ -71,5 +71,7 @@ def test_impact_json_single_and_sweep():
 def test_impact_table_has_a_row_per_case():
     r = run_rig("impact", "--sweep", "--set", "impact.speeds_mps=[0.2]")
     assert r.returncode == 0, r.stderr
-    lines = r.stdout.strip().splitlines()
+    table, findings = r.stdout.strip().split("\n\n")
+    lines = table.splitlines()
     assert len(lines) == 2 + 8 and "v_t+ ideal" in lines[0]
+    assert len(findings.splitlines()) == 4 and "one speed only" in findings

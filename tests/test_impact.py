@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rig.impact import run_impact, sweep
+from rig.impact import run_impact, sweep, sweep_findings
 from shared.config import layer, load_config
 
 
@@ -117,3 +117,19 @@ def test_restitution_falls_with_normal_approach_speed(grid):
         for angle in (30.0, 45.0, 60.0, 90.0):
             e = [by[(v, angle)]["restitution"] for v in (0.1, 0.2, 0.3)]
             assert e[0] > e[1] > e[2] > 0.0, (elbow, angle, e)
+
+
+def test_the_sweep_says_which_thesis_statements_hold(grid):
+    """rig impact --sweep prints the thesis's free-impact statements against its rows;
+    the verdicts follow the rows (here the rig's own sweep, and one row changed)."""
+    lines = sweep_findings(grid, 180.0)
+    assert len(lines) == 4
+    safety, drop, slow, energy = lines
+    assert safety.endswith(": holds") and "0 of 24 over" in safety
+    assert drop.endswith(": holds")
+    assert slow.endswith("does NOT hold")  # every case bounces (docs/plant.md)
+    assert "does NOT hold" in energy and "5 of 8" in energy
+    low = min(grid, key=lambda r: abs(r["v_n_before"]))
+    captured = [dict(r, bounces=0) if r is low else r for r in grid]
+    assert sweep_findings(captured, 180.0)[2].endswith(": holds")
+    assert "does NOT hold" in sweep_findings(grid, 50.0)[0]
