@@ -312,15 +312,22 @@ def _by_contact(r: ModeResult, values: Sequence) -> list:
     return out
 
 
+def stalled(r: ModeResult) -> list[bool]:
+    """Wall clock, per contact: whether it stalled longer than a servo period on any
+    processor or ended in a safe stop (the rule: `reliability`)."""
+    long = [x.stall is not None and x.stall["longest_s"] > r.cfg.servo.period_s
+            for x in r.contacts]
+    return [True if s is None else s for s in _by_contact(r, long)]
+
+
 def _stall_fields(r: ModeResult) -> dict:
-    """Wall clock: which contacts' runs held a stall (rig/stalls.py) and how bad the
-    machine was; nothing under the lock-step clocks, which have no stalls."""
+    """Wall clock: which contacts stalled longer than a servo period (the rule, below:
+    `reliability`), the stalls over wall.stall_threshold_s of all of them (rig/stalls.py)
+    and how bad the machine was; nothing under the lock-step clocks, which have no
+    stalls."""
     if r.cfg.run.clock != "wall":
         return {}
-    flags = [x.stall for x in r.contacts]
-    hit = [f for f in flags if f is not None]
-    # a contact that ended in a safe stop counts as stalled
-    stalled = [True if s is None else s for s in _by_contact(r, [f is not None for f in flags])]
+    hit = [x.stall for x in r.contacts if x.stall is not None]
 
     def worst(key: str) -> float | None:
         v = [x.summary["machine"][key] for x in r.contacts
@@ -328,7 +335,7 @@ def _stall_fields(r: ModeResult) -> dict:
         return max(v) if v else None
 
     return {"stall_threshold_s": r.cfg.wall.stall_threshold_s,
-            "contacts_stalled": stalled,
+            "stall_rule_s": r.cfg.servo.period_s, "contacts_stalled": stalled(r),
             "contacts_faulted": {str(i): why for i, why in sorted(r.faulted.items())},
             "stalls": sum(f["stalls"] for f in hit),
             "longest_stall_s": max((f["longest_s"] for f in hit), default=0.0),
@@ -339,8 +346,9 @@ def _stall_fields(r: ModeResult) -> dict:
 def reliability(rows: Sequence[dict]) -> str:
     """Beside a wall-clock comparison of these rows: "" if no contact of theirs stalled,
     else "unreliable: ..." with how many contacts stalled and the machine's worst shares.
-    The rule: a contact whose run held a wake-up later than wall.stall_threshold_s on any
-    processor measured the machine, not the mode."""
+    The rule: a contact whose run held a stall longer than a servo period on any
+    processor (or that ended in a safe stop) measured the machine, not the mode: such a
+    stall moves an output by a tick, as much as the modes differ by."""
     rows = [r for r in rows if "contacts_stalled" in r]
     n = sum(sum(r["contacts_stalled"]) for r in rows)
     if not rows or n == 0:
@@ -349,15 +357,16 @@ def reliability(rows: Sequence[dict]) -> str:
     faulted = sum(len(r.get("contacts_faulted") or {}) for r in rows)
     into = f", {faulted} of them into a safe stop" if faulted else ""
     t_ms = rows[0]["stall_threshold_s"] * 1e3
+    rule_ms = rows[0]["stall_rule_s"] * 1e3
     longest = max(r["longest_stall_s"] for r in rows) * 1e3
 
     def share(key: str) -> str:
         v = [r[key] for r in rows if r[key] is not None]
         return "-" if not v else f"{100 * max(v):.1f} %"
 
-    return (f" [unreliable: {n} of {total} contacts stalled{into} ("
-            f"{sum(r['stalls'] for r in rows)}"
-            f" stalls over {t_ms:g} ms, longest {longest:.1f} ms); stolen up to "
+    return (f" [unreliable: {n} of {total} contacts stalled longer than a servo period "
+            f"({rule_ms:g} ms){into}; {sum(r['stalls'] for r in rows)} stalls over "
+            f"{t_ms:g} ms in all, longest {longest:.1f} ms; stolen up to "
             f"{share('stolen_share_max')}, other programs up to {share('others_share_max')}"
             " of the cores]")
 
@@ -542,8 +551,9 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
                 return [v for v, k in zip(x, keep, strict=True) if k]
 
             out.append("mode 5 vs mode 4 on the contacts that stalled in neither: "
-                       + _paired("switching delay", kept(m5["switching_delays_s"]),
-                                 kept(m4["switching_delays_s"]), 1e3, "ms", "shorter"))
+                       + (_paired("switching delay", kept(m5["switching_delays_s"]),
+                                  kept(m4["switching_delays_s"]), 1e3, "ms", "shorter")
+                          if any(keep) else "none (every contact stalled in one or both)"))
     for (m, rate), r4 in by.items():  # mode 5 against 4 at each swept rate
         r5 = by.get((5, rate))
         if m == 4 and r5 and rate != own[4]:

@@ -12,14 +12,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from rig.bench import ModeResult  # noqa: E402
+from rig.bench import ModeResult, stalled  # noqa: E402
 
 # Modes that behave alike (4 and 5 often do) stay visible on top of each other.
 _STYLES = ("-", "--", "-.", ":", (0, (6, 2, 1, 2)))
 
 
 def _label(r: ModeResult) -> str:
-    return f"mode {r.mode} ({r.rate_hz:.0f} Hz)"
+    if r.cfg.run.clock != "wall":
+        return f"mode {r.mode} ({r.rate_hz:.0f} Hz)"
+    flags = stalled(r)  # the machine's share in what the curve shows
+    return (f"mode {r.mode} ({r.rate_hz:.0f} Hz; {sum(flags)} of {len(flags)} contacts "
+            "stalled > a servo period)")
 
 
 def _style(i: int) -> object:

@@ -12,8 +12,9 @@ why, in figures read at the start instant and again once every processor has fin
   (/proc/PID/schedstat), how often the scheduler took its core from it (involuntary
   context switches) and its page faults (a major one reads the disk).
 
-The wall bench calls a contact whose run held a stall unreliable (`flag`), and says so
-beside every comparison it enters (rig/bench.py)."""
+The wall bench calls a contact whose run held a stall longer than a servo period
+unreliable (`flag` gives its stalls), and says so beside every comparison it enters
+(rig/bench.py)."""
 
 from __future__ import annotations
 

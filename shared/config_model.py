@@ -546,8 +546,8 @@ class WallClock(_Table):
     start_delay_s: Float = key(0.05, "time from every process ready to t = 0", "s", ge=0.0,
                                le=10.0)
     stall_threshold_s: Float = key(1.0e-3, "a wake-up later than this is part of a stall "
-                                   "(summary.json's stalls; the wall bench flags a contact "
-                                   "with one)", "s", gt=0.0, le=1.0)
+                                   "(summary.json's stalls: a processor that got no core "
+                                   "when it was due)", "s", gt=0.0, le=1.0)
 
 
 class Inject(_Table):

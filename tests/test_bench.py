@@ -196,7 +196,8 @@ def test_a_bench_table_names_a_plug_in_law_and_not_the_thesiss_own():
 
 def _wall(row: dict, stalled: list[bool], stalls: int = 0, longest: float = 0.0,
           stolen: float | None = 0.0, others: float | None = 0.1) -> dict:
-    return {**row, "stall_threshold_s": 1e-3, "contacts_stalled": stalled, "stalls": stalls,
+    return {**row, "stall_threshold_s": 1e-3, "stall_rule_s": 4e-3,
+            "contacts_stalled": stalled, "stalls": stalls,
             "longest_stall_s": longest, "stolen_share_max": stolen, "others_share_max": others}
 
 
@@ -207,9 +208,9 @@ def test_a_wall_comparison_whose_contacts_stalled_says_it_is_unreliable():
                stalls=1, longest=2e-3)
     f = bench.mode_findings([_row(1, 250.0), m4, m5])
     paired = next(x for x in f if x.startswith("mode 5 vs mode 4 on the same contacts"))
-    assert paired.endswith("[unreliable: 2 of 6 contacts stalled (4 stalls over 1 ms, longest "
-                           "12.0 ms); stolen up to 0.4 %, other programs up to 45.0 % of the "
-                           "cores]")
+    assert paired.endswith("[unreliable: 2 of 6 contacts stalled longer than a servo period "
+                           "(4 ms); 4 stalls over 1 ms in all, longest 12.0 ms; stolen up to "
+                           "0.4 %, other programs up to 45.0 % of the cores]")
     assert not any(x.startswith("wall clock, sample delay") for x in f)  # no p99 given
     # and again on the contacts that stalled in neither mode: the first alone
     clean = next(x for x in f if x.startswith("mode 5 vs mode 4 on the contacts that stalled"))
@@ -230,27 +231,41 @@ def test_the_wall_bench_runs_fewer_contacts_by_default():
         == bench.default_contacts("inline") == 20
 
 
-def test_a_wall_contact_that_ends_in_a_safe_stop_is_left_out_and_said():
+def test_a_wall_contact_that_ends_in_a_safe_stop_is_left_out_and_said(tmp_path):
     """Under the wall clock a machine that starves the rig trips the servo's interlocks:
     the bench counts that contact, says why, pairs the rest, and goes on; under a
     lock-step clock a fault is the rig's own and ends the bench."""
     from rig.inline import run_inline
 
     def runner(cfg):  # noqa: ANN001, ANN202 - the real run, inline; mode 4's second faults
-        if cfg.mode.number == 4 and cfg.run.seed % 1000 == 1:
+        i = cfg.run.seed % 1000
+        if cfg.mode.number == 4 and i == 1:
             raise RigFaultError("servo_dsp", "servo_dsp safe stop: stale resolver readings")
-        return run_inline(layer(cfg, values={"run.clock": "inline"}), None)
+        messages, facts = run_inline(layer(cfg, values={"run.clock": "inline"}), None)
+        if cfg.mode.number == 5:  # stalls of 3 ms, then 6 ms: only the second one counts
+            longest = 0.003 * (i + 1)
+            facts["stalls"] = {"plant": {"count": 2, "longest_s": longest, "total_s": 0.01}}
+            facts["machine"] = {"stolen_share": 0.0, "others_share": 0.3}
+        return messages, facts
 
     results = bench.bench_modes(runner, 2, 1, None, ["run.clock=wall"])
     rows = bench.mode_rows(results)
     m4, m5 = rows[3], rows[4]
     assert m4["contacts"] == 1 and m4["contacts_faulted"] == {
         "1": "servo_dsp safe stop: stale resolver readings"}
-    assert m4["contacts_stalled"] == [False, True] and m5["contacts_stalled"] == [False, False]
+    assert m4["contacts_stalled"] == [False, True] and m5["contacts_stalled"] == [False, True]
+    assert m5["stalls"] == 4 and m5["longest_stall_s"] == pytest.approx(0.006)
     assert m4["switching_delays_s"][1] is None and len(m5["switching_delays_s"]) == 2
     f = bench.mode_findings(rows)
     assert any(x.startswith("mode 4 at 2000 Hz, contact 1: left out") for x in f)
     paired = next(x for x in f if x.startswith("mode 5 vs mode 4 on the same contacts"))
-    assert "unreliable: 1 of 4 contacts stalled, 1 of them into a safe stop" in paired
+    assert ("unreliable: 2 of 4 contacts stalled longer than a servo period (4 ms), 1 of "
+            "them into a safe stop; 4 stalls over 1 ms in all" in paired)
+    clean = next(x for x in f if x.startswith("mode 5 vs mode 4 on the contacts that stalled"))
+    assert " of 1;" in clean  # contact 0 alone
+    from rig.bench_plots import _label, save_mode_plots
+
+    assert _label(results[3]).endswith("1 of 2 contacts stalled > a servo period)")
+    assert all(p.stat().st_size > 0 for p in save_mode_plots(results, tmp_path))
     with pytest.raises(RigFaultError):
         bench.bench_modes(runner, 2, 1, None, ["run.clock=virtual"])
