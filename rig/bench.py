@@ -522,9 +522,9 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
                    f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})" + flagged)
     walls = [r for r in rows if "contacts_stalled" in r and "p99" in (r["sample_delay_s"] or {})]
     if walls:  # the wall clock's own line: its delays beside the stalls behind them
-        t_ms = walls[0]["stall_threshold_s"] * 1e3
-        out.append(f"wall clock, sample delay p50 / p99 and contacts with a stall over "
-                   f"{t_ms:g} ms, by mode: " + "; ".join(
+        rule_ms = walls[0]["stall_rule_s"] * 1e3
+        out.append(f"wall clock, sample delay p50 / p99 and contacts stalled longer than a "
+                   f"servo period ({rule_ms:g} ms), by mode: " + "; ".join(
                        f"{r['mode']} at {r['force_rate_hz']:.0f} Hz "
                        f"{r['sample_delay_s']['p50'] * 1e3:.2f} / "
                        f"{r['sample_delay_s']['p99'] * 1e3:.2f} ms, "
