@@ -514,12 +514,17 @@ def mode_findings(rows: Sequence[dict]) -> list[str]:
         # with modes left out, say which were compared: "as the thesis" of two is not of five
         among = f" among modes {', '.join(map(str, sorted(default)))} only" if missing else ""
         flagged = reliability(list(default.values()))
-        out.append(f"largest filter delay{among}: mode {big} ({fd[big] * 1e3:.2f} ms); mode 3 "
-                   f"{fd.get(3, float('nan')) * 1e3:.2f} ms"
-                   f" ({'as the thesis' if big == 3 else 'NOT mode 3'})" + flagged)
-        same = "as the thesis" if quiet == 3 else "NOT mode 3"
-        out.append(f"smallest 30-40 Hz content{among}: mode {quiet} ({nz[quiet]:.4f} N); "
-                   f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})" + flagged)
+        if big is not None:
+            out.append(f"largest filter delay{among}: mode {big} ({fd[big] * 1e3:.2f} ms); "
+                       f"mode 3 {fd.get(3, float('nan')) * 1e3:.2f} ms"
+                       f" ({'as the thesis' if big == 3 else 'NOT mode 3'})" + flagged)
+        if quiet is not None:
+            same = "as the thesis" if quiet == 3 else "NOT mode 3"
+            out.append(f"smallest 30-40 Hz content{among}: mode {quiet} ({nz[quiet]:.4f} N); "
+                       f"mode 3 {nz.get(3, float('nan')):.4f} N ({same})" + flagged)
+        else:  # runs too short for the band's spectrum (a second of contact or more)
+            out.append(f"30-40 Hz content{among}: no mode has any (the contacts were too "
+                       "short to measure it)")
     walls = [r for r in rows if "contacts_stalled" in r and "p99" in (r["sample_delay_s"] or {})]
     if walls:  # the wall clock's own line: its delays beside the stalls behind them
         rule_ms = walls[0]["stall_rule_s"] * 1e3

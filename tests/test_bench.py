@@ -146,6 +146,16 @@ def _row(mode: int, rate: float, **kw) -> dict:
     return base
 
 
+def test_findings_without_any_30_40hz_content_say_so():
+    """Contacts too short for the band's spectrum give no 30-40 Hz figure in any mode: the
+    findings say that instead of failing."""
+    rows = [_row(m, r, noise_30_40Hz_N=None)
+            for m, r in ((1, 250.0), (2, 4000.0), (3, 2000.0), (4, 2000.0), (5, 2000.0))]
+    f = bench.mode_findings(rows)
+    assert any("30-40 Hz content: no mode has any" in x for x in f)
+    assert any(x.startswith("largest filter delay: mode") for x in f)
+
+
 def test_findings_compare_modes_at_their_own_rates_and_pair_contacts():
     rows = [_row(1, 250.0, sample_delay_s={"p50": 4.6e-3}),
             _row(2, 4000.0, sample_delay_s={"p50": 0.9e-3}),
