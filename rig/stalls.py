@@ -65,6 +65,20 @@ def process_times(pid: int | str, proc: str = "/proc") -> dict[str, int] | None:
         return None
 
 
+def policy(pid: int) -> str | None:
+    """How the kernel schedules a process: "fifo P" (SCHED_FIFO at priority P, the wall
+    clock's processors where the user may, wall.realtime_priority) or "normal, nice N";
+    None if it is gone."""
+    import os
+
+    try:
+        if os.sched_getscheduler(pid) == os.SCHED_FIFO:
+            return f"fifo {os.sched_getparam(pid).sched_priority}"
+        return f"normal, nice {os.getpriority(os.PRIO_PROCESS, pid)}"
+    except (OSError, AttributeError):
+        return None
+
+
 class Watch:
     """The machine and the processors from the start instant (made) to the end of the
     run (end())."""
@@ -75,11 +89,12 @@ class Watch:
         self._cpu = cpu_times()
         self._self = process_times("self")
         self._procs = {p: process_times(pid) for p, pid in self.pids.items()}
+        self._policy = {p: policy(pid) for p, pid in self.pids.items()}
 
     def end(self) -> tuple[dict, dict[str, dict]]:
         """({stolen_share, others_share, recorder_share, rig_share}, {processor:
-        {run_queue_wait_s, involuntary_switches, minor_faults, major_faults}}) over the
-        run; a figure /proc did not give is None."""
+        {run_queue_wait_s, involuntary_switches, minor_faults, major_faults, policy}}) over
+        the run (policy as at the start instant); a figure /proc did not give is None."""
         cpu = cpu_times()
         me = process_times("self")
         now = {p: process_times(pid) for p, pid in self.pids.items()}
@@ -100,7 +115,7 @@ class Watch:
                 "run_queue_wait_s": (b["wait_ns"] - a["wait_ns"]) * 1e-9,
                 "involuntary_switches": b["involuntary"] - a["involuntary"],
                 "minor_faults": b["minflt"] - a["minflt"],
-                "major_faults": b["majflt"] - a["majflt"]}
+                "major_faults": b["majflt"] - a["majflt"], "policy": self._policy.get(p)}
         return machine, kernel
 
 

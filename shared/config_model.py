@@ -548,6 +548,9 @@ class WallClock(_Table):
     stall_threshold_s: Float = key(1.0e-3, "a wake-up later than this is part of a stall "
                                    "(summary.json's stalls: a processor that got no core "
                                    "when it was due)", "s", gt=0.0, le=1.0)
+    realtime_priority: Int = key(10, "the processors run SCHED_FIFO at this priority where "
+                                 "the user may (1-99; 0: the normal policy at nice -10 only)",
+                                 ge=0, le=99)
 
 
 class Inject(_Table):

@@ -67,14 +67,25 @@ def peak_rss_mib() -> float:
 WALL_NICE = -10
 
 
-def _raise_priority() -> bool:
-    """Ask for WALL_NICE; False where this user may not (then the scheduler shares the
-    cores evenly with the recorder, and the lateness figures show it)."""
+def _raise_priority(realtime: int = 0) -> bool:
+    """Ask for SCHED_FIFO at priority realtime (0: do not) and, failing that or besides,
+    for WALL_NICE; False where this user may have neither (then the scheduler shares the
+    cores evenly with the recorder and every other program, and the stall figures show
+    it). Under SCHED_FIFO a due processor takes a core from any normal program at once;
+    it cannot hold it: every wait of the wall clock sleeps (it spins wall.spin_s at most),
+    and the kernel keeps 5 % of each second for the normal policy anyway."""
+    fifo = False
+    if realtime > 0 and hasattr(os, "SCHED_FIFO"):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(realtime))
+            fifo = True
+        except OSError:
+            pass
     try:
         os.setpriority(os.PRIO_PROCESS, 0, WALL_NICE)
         return True
     except (OSError, AttributeError):
-        return False
+        return fifo
 
 
 def pss_mib(pid: int | str = "self") -> float | None:
@@ -347,7 +358,7 @@ class Peer:
         ready. Returns it (CLOCK_MONOTONIC ns; rig time 0 under the wall clock)."""
         if self.wall:
             tighten_timer_slack()
-            _raise_priority()
+            _raise_priority(self.spec.cfg.wall.realtime_priority)
         # Everything built so far lives to the end: keep the cyclic collector from walking
         # it again (a full collection of numpy + numba's objects pauses for milliseconds).
         # What the launcher built came frozen (rig.launcher forks with it frozen), so this

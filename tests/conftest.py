@@ -81,3 +81,10 @@ def wait_for_ticks(proc: subprocess.Popen, ticks: int, timeout_s: float = 90.0) 
         time.sleep(0.02)
     raise AssertionError(f"the rig of {proc.pid} did not reach tick {ticks} in {timeout_s} s")
 
+
+def fifo_allowed() -> bool:
+    """Whether this user may run a process under SCHED_FIFO (tried in a child, which the
+    wall clock's processors do when wall.realtime_priority > 0)."""
+    code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))"
+    return subprocess.run([sys.executable, "-c", code], timeout=30,
+                          capture_output=True).returncode == 0

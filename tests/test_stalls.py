@@ -3,10 +3,13 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from rig.stalls import cpu_times, flag, per_processor, process_times, stolen_share
 from shared.pacing import Pacer, Stalls
+from tests.conftest import fifo_allowed
 
 MS = 1_000_000
 
@@ -88,3 +91,34 @@ def test_the_summary_stalls_and_the_bench_flag():
     quiet = {name: {**s, "count": 0} for name, s in stalls.items()}
     assert flag({"stalls": quiet}) is None
     assert flag({"stalls": None}) is None  # a lock-step run
+
+
+def _policy_in_child(realtime: int, out) -> None:  # noqa: ANN001 - a multiprocessing pipe end
+    from shared.process import _raise_priority
+
+    _raise_priority(realtime)
+    out.send((os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)))
+
+
+@pytest.mark.parametrize("realtime", [0, 10])
+def test_a_wall_processor_asks_for_the_real_time_policy_where_it_may(realtime):
+    """wall.realtime_priority > 0: SCHED_FIFO at that priority where this user may, the
+    normal policy at nice -10 besides (and alone where it may not); 0: nice -10 only.
+    Checked in a child, which the test leaves behind at its own policy."""
+    import multiprocessing as mp
+
+    from rig.stalls import policy
+
+    ctx = mp.get_context("fork")
+    a, b = ctx.Pipe()
+    child = ctx.Process(target=_policy_in_child, args=(realtime, b))
+    child.start()
+    assert a.poll(30), "the child did not answer"
+    sched, nice = a.recv()
+    child.join(30)
+    allowed = policy(os.getpid()) is not None and fifo_allowed()
+    if realtime and allowed:
+        assert sched == os.SCHED_FIFO
+    else:
+        assert sched == os.SCHED_OTHER
+    assert nice in (-10, os.getpriority(os.PRIO_PROCESS, 0))  # -10 where raising is allowed

@@ -19,7 +19,7 @@ from shared.commands import FORCE_DSP_SETTINGS, apply_force_dsp_setup, force_dsp
 from shared.config import CONFIG_DIR, load_config
 from shared.pacing import Pacer
 from shared.process import pss_mib
-from tests.conftest import run_wall, wait_for_ticks
+from tests.conftest import fifo_allowed, run_wall, wait_for_ticks
 
 PROCESSORS = {"plant", "force_dsp", "host", "servo_dsp"}
 
@@ -97,6 +97,9 @@ def test_a_short_wall_clock_run_keeps_the_rig_working_and_reports_its_deadlines(
         assert (st["count"] == 0) == (st["total_s"] == 0)
         assert st["longest_s"] == 0 or st["longest_s"] > cfg.wall.stall_threshold_s
         assert st["run_queue_wait_s"] >= 0 and st["minor_faults"] >= 0
+        # the real-time policy where this user may have it, the nice value otherwise
+        want = f"fifo {cfg.wall.realtime_priority}" if fifo_allowed() else "normal, nice"
+        assert st["policy"].startswith(want)
     assert all(0 <= v <= 1 for v in s["machine"].values() if v is not None)
     # every tick ran and its torque never left before the DSP's modelled compute time
     tick = {k: np.concatenate([m[k] for _, m in messages["/servo/tick"]])
