@@ -6,6 +6,7 @@ does not fault the run; one stopped by a signal still does. Every child has a ti
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -124,10 +125,11 @@ def test_a_force_dsp_starved_past_the_dsp_watchdog_is_not_called_hung(tmp_path):
                 if st is not None:
                     state["seen"].append(st[0])
                 time.sleep(0.05)
-            os.sched_setscheduler(dsp, os.SCHED_OTHER, os.sched_param(0))
-            os.sched_setaffinity(dsp, affinity)
             hog.kill()
             hog.wait(10)
+            with contextlib.suppress(ProcessLookupError):  # the run may be over by now
+                os.sched_setscheduler(dsp, os.SCHED_OTHER, os.sched_param(0))
+                os.sched_setaffinity(dsp, affinity)
 
         state["thread"] = threading.Thread(target=release, daemon=True)
         state["thread"].start()
