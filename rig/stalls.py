@@ -18,6 +18,7 @@ unreliable (`flag` gives its stalls), and says so beside every comparison it ent
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 
 from rig.scheduling import OtherLoad
@@ -69,8 +70,6 @@ def policy(pid: int) -> str | None:
     """How the kernel schedules a process: "fifo P" (SCHED_FIFO at priority P, the wall
     clock's processors where the user may, wall.realtime_priority) or "normal, nice N";
     None if it is gone."""
-    import os
-
     try:
         if os.sched_getscheduler(pid) == os.SCHED_FIFO:
             return f"fifo {os.sched_getparam(pid).sched_priority}"

@@ -9,10 +9,7 @@ import numpy as np
 import pytest
 
 from rig import protolog
-from rig.faults import RigFaultError
-from rig.inline import run_inline
-from rig.summary import summarize
-from shared.config import CONFIG_DIR, RigConfig, load_config
+from shared.config import RigConfig
 from shared.telemetry import BY_TOPIC
 from tests.conftest import run_rig
 from tests.rigrun import run
@@ -30,14 +27,8 @@ DESIGN_KEYS = (
 def cycles_as_read(*overrides: str) -> tuple[dict, RigConfig]:
     """(summary, config) of a three-cycle wall-transition run, as the servo read it: a run
     the force interlock stops gives its summary up to the safe stop (the bench's row)."""
-    cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml"],
-                      ['run.clock="inline"', "task.cycles=3", *overrides])
-    try:
-        messages, facts = run_inline(cfg, None)
-    except RigFaultError as e:
-        assert e.partial is not None and "safety limit" in str(e)
-        messages, facts = e.partial
-    return summarize(cfg, messages, facts), cfg
+    s, _, cfg = run("wall-transition", None, "task.cycles=3", *overrides, until_safe_stop=True)
+    return s, cfg
 
 
 @pytest.mark.parametrize("control", ["transition", "direct"])
@@ -74,6 +65,7 @@ def test_the_direct_switchs_adaptation_drifts_in_contact_and_its_landings_worsen
     adaptive law meets the wall only while the plan leaves it, drifts a tenth as much."""
     def three(*sets: str) -> dict:
         s, cfg = cycles_as_read("plant.wall.zeta_m=0.005", *sets)
+        s = {**s}  # the run is cached for the session: not its summary to change
         s["drift"] = max(abs(b - b0) / b0 for b, b0 in
                          zip(s["beta_hat_final"], cfg.servo.beta0, strict=True))
         return s
