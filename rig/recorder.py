@@ -18,6 +18,7 @@ import os
 import queue
 import struct
 import threading
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,10 @@ CONFIG_METADATA = "rig.config"
 # waking it for every message cost the inline run some 80 ms in 0.65 s (416 wake-ups, each
 # a GIL hand-over to a thread on a halted virtual CPU), a bundle costs one.
 CHUNK_BYTES = 1024 * 1024
+# ...and at least every CHUNK_S of the recorder's own time, each bundle then closed as a
+# chunk: a wall-clock run writes about 0.35 MB a second, so a killed one's .part log
+# would otherwise hold nothing of its first three seconds; now it loses at most this.
+CHUNK_S = 0.5
 
 
 def _default(obj: object) -> object:
@@ -98,9 +103,10 @@ class Recorder:
     """Open with a path (and the run's config, stored as metadata), write(topic, time_ns,
     message), close() (also on error).
 
-    Messages are serialised in the caller's thread and handed, a chunk's worth at a time,
-    to a writer thread, which owns the MCAP writer: chunk compression (LZ4 releases the
-    GIL) overlaps the rig's work on the second core. close() hands over the rest, drains
+    Messages are serialised in the caller's thread and handed, a chunk's worth at a time
+    (or what came in CHUNK_S, then closed as a chunk of its own), to a writer thread,
+    which owns the MCAP writer: chunk compression (LZ4 releases the GIL) overlaps the
+    rig's work on the second core. close() hands over the rest, drains
     the queue and finishes the file.
 
     live: a rig.live.LiveView that gets every message too, as the same bytes (then path
@@ -125,6 +131,7 @@ class Recorder:
         self._q: queue.Queue = queue.Queue(maxsize=16)
         self._bundle: list[dict] = []  # messages not yet handed to the writer thread
         self._bundle_bytes = 0
+        self._handed_at = time.monotonic()
         self._error: BaseException | None = None
         self._w.start(profile="", library="dpram-rig")
         if config is not None:
@@ -151,17 +158,21 @@ class Recorder:
             bundle = self._q.get()
             if bundle is None:
                 return
+            items, whole = bundle
             if self._error is None:
                 try:
-                    for item in bundle:
+                    for item in items:
                         self._w.add_message(**item)
+                    if whole:  # its time is up: the chunk goes to disk as it is
+                        self._w.flush()
                 except BaseException as e:  # noqa: BLE001 - reported by close()
                     self._error = e
 
-    def _hand_over(self) -> None:
+    def _hand_over(self, whole: bool = False) -> None:
         if self._bundle:
-            self._q.put(self._bundle)
+            self._q.put((self._bundle, whole))
             self._bundle, self._bundle_bytes = [], 0
+        self._handed_at = time.monotonic()
 
     def write(self, topic: str, time_ns: int, message: dict) -> None:
         data = encode(topic, message)
@@ -178,6 +189,8 @@ class Recorder:
         self._bundle_bytes += len(data)
         if self._bundle_bytes >= CHUNK_BYTES:
             self._hand_over()
+        elif time.monotonic() - self._handed_at >= CHUNK_S:
+            self._hand_over(whole=True)
 
     def close(self) -> None:
         """Drain the queue, finish the file (summary, CRCs) and close it; idempotent."""

@@ -61,6 +61,32 @@ def test_an_unfinished_log_reads_to_its_last_whole_chunk(tmp_path):
         read_channels(junk)
 
 
+def test_a_slow_run_s_log_is_on_disk_a_chunk_per_chunk_time(tmp_path, monkeypatch):
+    """A wall-clock run writes slowly: what came in CHUNK_S goes to disk as a chunk of its
+    own, so a run killed before a chunk's worth of bytes has come still leaves its start."""
+    import time
+
+    import rig.recorder as recorder
+
+    monkeypatch.setattr(recorder, "CHUNK_S", 0.05)
+    path = tmp_path / "run.mcap"
+    rec = Recorder(path, config=load_config())
+    try:
+        for i in range(3):  # a few hundred bytes: far below a chunk's worth
+            time.sleep(0.06)
+            rec.write(RIG_FAULTS.topic, i, {"t_ns": i, "process": "plant", "reason": "x"})
+        deadline = time.monotonic() + 10
+        got: list = []
+        while time.monotonic() < deadline and len(got) < 3:
+            time.sleep(0.02)  # the writer thread closes the chunks
+            got = read_channels(part_path(path)).get(RIG_FAULTS.topic, [])
+        assert [t for t, _ in got] == [0, 1, 2]  # on disk while the log is still open
+        assert not is_finished(part_path(path))
+    finally:
+        rec.close()
+    assert [t for t, _ in read_channels(path)[RIG_FAULTS.topic]] == [0, 1, 2]
+
+
 def test_an_output_folder_is_locked_and_cleared_for_each_run(tmp_path):
     for name in ("summary.json", "run.mcap", "run.mcap.part", "servo_stop.json"):
         (tmp_path / name).write_text("from the last run")

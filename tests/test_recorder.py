@@ -12,6 +12,8 @@ from shared.telemetry import SERVO_EVENTS
 
 def test_messages_reach_the_writer_a_chunk_at_a_time_and_read_back_in_order(tmp_path,
                                                                             monkeypatch):
+    # by bytes only (the time bound: tests/test_log_survives.py)
+    monkeypatch.setattr(recorder, "CHUNK_S", 1e9)
     bundles = []
     with Recorder(tmp_path / "run.mcap") as rec:
         put = rec._q.put
@@ -21,7 +23,7 @@ def test_messages_reach_the_writer_a_chunk_at_a_time_and_read_back_in_order(tmp_
             rec.write(SERVO_EVENTS.topic, i, {"t_ns": i, "kind": "law", "detail": f"{i} {pad}"})
             if i == 8:
                 assert bundles == []  # nothing handed over before a chunk is full
-    sizes = [len(b) for b in bundles if b is not None]
+    sizes = [len(items) for items, _ in (b for b in bundles if b is not None)]
     assert sizes == [11, 11, 11, 2]  # three full chunks, and the rest at close
     got = read_channels(tmp_path / "run.mcap")[SERVO_EVENTS.topic]
     assert [t for t, _ in got] == list(range(35))
