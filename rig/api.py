@@ -3,9 +3,9 @@ Run (its summary, config, channels and each channel as a pandas DataFrame), `rig
 opens a finished run the same way, and the benches and sweeps return their tables as
 DataFrames. The `rig` command is a thin layer over these functions: a call refuses what
 the command refuses, with the same one-line message, as UsageError (the command's exit
-status 2), and a run that faults raises RigFaultError (exit status 1); under the inline
-clock its `run` is what the run showed up to the fault (a Run kept in memory; None under
-the other clocks, whose launcher keeps no telemetry of a faulted run).
+status 2), and a run that faults raises RigFaultError (exit status 1); after a safe stop
+its `run` is what the run showed up to the stop (a Run kept in memory; None for a run
+with an output folder, whose log holds it, and after any other fault).
 
 pandas is the `analysis` extra: only the functions that return a DataFrame need it."""
 

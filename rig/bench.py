@@ -24,7 +24,7 @@ import numpy as np
 from rig.faults import RigFaultError
 from rig.stalls import flag
 from rig.summary import CONSTRAINED, concat, filter_delay_s, publish_period_s, summarize
-from shared.config import RigConfig, layer, run_config
+from shared.config import RigConfig, run_config
 
 MODES = (1, 2, 3, 4, 5)
 RATE_MODES = (2, 4, 5)  # the modes whose force rate --force-rates sets
@@ -387,6 +387,18 @@ def estimate_drift(s: dict, beta0: Sequence[float]) -> float | None:
     return float(max(abs(x - x0) / abs(x0) for x, x0 in zip(b, beta0, strict=True)))
 
 
+def transition_figures(cfg: RigConfig, s: dict) -> dict:
+    """A transition row's figures of one run's summary."""
+    return {"peak_normal_force_N": s["peak_normal_force_N"], "rebounds": s["rebounds"],
+            "observed_peak_normal_force_N": s["observed_peak_normal_force_N"],
+            "observed_rebounds": s["observed_rebounds"],
+            "observed_peak_per_cycle_N": s["observed_peak_per_cycle_N"],
+            "observed_rebounds_per_cycle": s["observed_rebounds_per_cycle"],
+            "estimate_drift": estimate_drift(s, cfg.servo.beta0),
+            "force_error_l2": s["force_error_l2"], "switch_s": s["switch_s"],
+            "first_contact_s": s["first_contact_s"]}
+
+
 def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                      files: Sequence[str | Path] = (),
                      tick: Callable[[], None] | None = None,
@@ -407,42 +419,22 @@ def bench_transition(runner: Runner, seed: int, overrides: Sequence[str] = (),
                     # the servo's force interlock tripping is how "unstable" shows; the
                     # row keeps what the run showed up to its safe stop
                     fault = str(e)
-                    s = summarize(cfg, *_until_safe_stop(cfg, e))
+                    s = summarize(cfg, *_until_safe_stop(e))
                 rows.append({"zeta_m": zeta, "speed": speed, "control": control,
                              "law": cfg.servo.law, "cycles": cycles,
-                             "peak_normal_force_N": s["peak_normal_force_N"],
-                             "rebounds": s["rebounds"],
-                             "observed_peak_normal_force_N": s["observed_peak_normal_force_N"],
-                             "observed_rebounds": s["observed_rebounds"],
-                             "observed_peak_per_cycle_N": s["observed_peak_per_cycle_N"],
-                             "observed_rebounds_per_cycle": s["observed_rebounds_per_cycle"],
-                             "estimate_drift": estimate_drift(s, cfg.servo.beta0),
-                             "force_error_l2": s["force_error_l2"],
-                             "switch_s": s["switch_s"],
-                             "first_contact_s": s["first_contact_s"], "fault": fault})
+                             **transition_figures(cfg, s), "fault": fault})
                 if tick is not None:
                     tick()
     return rows
 
 
-def _until_safe_stop(cfg: RigConfig, e: RigFaultError) -> tuple[dict, dict]:
-    """What a run showed up to the servo's safe stop. The inline clock hands its telemetry
-    over with the fault; the four-process clocks do not, so the same case is run again
-    inline, whose telemetry is the virtual clock's byte for byte (the wall clock's differs
-    by its real delays: the row is then the lock-step run's). Any other fault is raised."""
-    if e.partial is not None:
-        return e.partial
-    if e.process != "servo_dsp":
+def _until_safe_stop(e: RigFaultError) -> tuple[dict, dict]:
+    """What a run showed up to the servo's safe stop: its runner hands it over with the
+    fault (every clock keeps the messages of a run without an output folder). Any other
+    fault is raised."""
+    if e.process != "servo_dsp" or e.partial is None:
         raise e
-    from rig.inline import run_inline
-
-    again = layer(cfg, values={"run.clock": "inline"})
-    try:
-        run_inline(again, None)
-    except RigFaultError as inline_fault:
-        if inline_fault.partial is not None:
-            return inline_fault.partial
-    raise e
+    return e.partial
 
 
 def _per_cycle(x: Sequence[float], fmt: str) -> str:

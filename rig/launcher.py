@@ -217,6 +217,15 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
                    else f"interrupted ({_signal_name(e)})" if isinstance(e, KeyboardInterrupt)
                    else f"{type(e).__name__}: {e}")
             log.write(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": who, "reason": why})
+            if e is log.safe_stop:
+                # what the run showed up to a processor's own safe stop, as inline hands it
+                # over: every processor flushed its telemetry before it exited (_stop)
+                # (the servo's tick of its stop is logged, not handed off)
+                ticks = int(clock.wm_servo_dsp.read()[0]) + (e.process == "servo_dsp")
+                e.partial = (log.messages, {
+                    "sim_time_s": ticks * cfg.servo.period_s,
+                    "wall_time_s": time.perf_counter() - wall0, "trajectory": traj,
+                    "fault": str(e), "counters": _counters(log.done)})
         else:
             _stop(procs, log)
         raise
@@ -234,10 +243,7 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
             rec.close()
     last = log.done
     timing = {p: m["timing"] for p, m in last.items() if m.get("timing")}
-    counters: dict[str, int] = {}
-    for m in last.values():
-        for key, n in (m.get("counters") or {}).items():
-            counters[key] = counters.get(key, 0) + n
+    counters = _counters(last)
     facts = {"loop_time_s": loop, "sim_time_s": n_ticks * cfg.servo.period_s,
              "startup_s": startup, "wall_time_s": wall, "trajectory": traj,
              "saturated_steps": None, "impacts": None,
@@ -257,6 +263,15 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
 
 
 _ABORT_LOCK = threading.Lock()
+
+
+def _counters(done: dict[str, dict]) -> dict[str, int]:
+    """The processors' data integrity counters, summed over their last words."""
+    counters: dict[str, int] = {}
+    for m in done.values():
+        for key, n in (m.get("counters") or {}).items():
+            counters[key] = counters.get(key, 0) + n
+    return counters
 
 
 class _Lines:
@@ -372,6 +387,7 @@ class _Log:
         self.messages: dict[str, list[tuple[int, dict]]] = {}
         self.done: dict[str, dict] = {}
         self.errors: dict[str, str] = {}
+        self.safe_stop: RigFaultError | None = None  # a processor's own safe stop, raised
 
     def write(self, topic: str, t_ns: int, msg: dict) -> None:
         if self.summarizer is not None:
@@ -390,7 +406,9 @@ class _Log:
                 if topic == "done":
                     self.done[p] = msg
                     if msg.get("fault"):
-                        raise RigFaultError(p, f"{p} safe stop: {msg['fault']}")
+                        stop = RigFaultError(p, f"{p} safe stop: {msg['fault']}")
+                        self.safe_stop = self.safe_stop or stop
+                        raise stop
                 elif topic == "error":
                     self.errors[p] = msg["reason"]
                 elif topic != "aborted":

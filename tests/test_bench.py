@@ -180,17 +180,39 @@ def test_findings_compare_modes_at_their_own_rates_and_pair_contacts():
     assert "content does NOT always grow" in next(x for x in f if x.startswith("mode 4 by"))
 
 
-def test_a_safe_stop_under_a_four_process_clock_still_gives_its_row():
-    """The launcher's RigFaultError carries no telemetry; the bench takes what the run
-    showed up to its safe stop from the same case run inline (identical telemetry)."""
+@pytest.mark.slow
+@pytest.mark.parametrize("sets", [
+    ["force_dsp.safety_limit_N=20.0"],  # trips at the first impact
+    # one of the bench's own: the direct switch at 5 mm trips in its second cycle
+    ["plant.wall.zeta_m=0.005", 'servo.control="direct"', "task.cycles=3"],
+])
+def test_a_safe_stop_under_a_four_process_clock_hands_over_the_inline_telemetry(sets):
+    """The launcher hands over what it recorded up to the servo's safe stop with its
+    RigFaultError, as the inline clock does, and it is the same telemetry (the fault
+    event's wording aside), so the bench's row of a faulted case is the same under both."""
+    from rig.inline import run_inline
+    from rig.launcher import run_processes
+    from rig.recorder import channels_equal
+
     cfg = load_config([CONFIG_DIR / "experiments" / "wall-transition.toml"],
-                      ["force_dsp.safety_limit_N=20.0", "run.clock=virtual"])
-    messages, facts = bench._until_safe_stop(cfg, RigFaultError("servo_dsp", "safe stop"))
-    s = summarize(cfg, messages, facts)
-    assert s["faults"] and s["observed_peak_normal_force_N"] >= 20.0
-    assert s["sim_time_s"] < 12.0  # it ended at the trip, not at the cycle's end
-    with pytest.raises(RigFaultError, match="plant exited"):
-        bench._until_safe_stop(cfg, RigFaultError("plant", "plant exited with status 9"))
+                      [*sets, "run.clock=virtual"])
+    inline_cfg = layer(cfg, values={"run.clock": "inline"})
+    with pytest.raises(RigFaultError, match="servo_dsp safe stop") as virtual:
+        run_processes(cfg, None)
+    with pytest.raises(RigFaultError, match="servo_dsp safe stop") as inline:
+        run_inline(inline_cfg, None)
+    (mv, fv), (mi, fi) = (bench._until_safe_stop(e.value) for e in (virtual, inline))
+    faults = "/rig/faults"
+    assert channels_equal({t: m for t, m in mv.items() if t != faults},
+                          {t: m for t, m in mi.items() if t != faults}) == []
+    assert [t for t, _ in mv[faults]] == [t for t, _ in mi[faults]]
+    assert fv["sim_time_s"] == fi["sim_time_s"]
+    sv, si = summarize(cfg, mv, fv), summarize(inline_cfg, mi, fi)
+    assert bench.transition_figures(cfg, sv) == bench.transition_figures(inline_cfg, si)
+    assert sv["faults"] and sv["sim_time_s"] < cfg.task.cycles * 12.0  # ended at the trip
+    with pytest.raises(RigFaultError, match="plant exited"):  # not a row: the bench stops
+        bench._until_safe_stop(RigFaultError("plant", "plant exited with status 9",
+                                             partial=(mv, fv)))
 
 
 def test_a_bench_table_names_a_plug_in_law_and_not_the_thesiss_own():
