@@ -151,13 +151,14 @@ class InlineRig:
         self.host = HostStage(cfg, out)
         self.servo = ServoStage(cfg, self.table, out)
 
-    def prime(self) -> None:
+    def prime(self, copy_first: bool = True) -> None:
         """Load every compiled kernel the run calls (numba loads its cached machine code on
         a kernel's first call, about 0.6 s in all) on a throw-away copy, so the run's
-        wall time measures the run. The copy shares no state with this rig."""
+        wall time measures the run. The copy shares no state with this rig. copy_first
+        False: on this rig itself, one built only to prime (the copy took 70 ms)."""
         import copy
 
-        spare = copy.deepcopy(self)
+        spare = copy.deepcopy(self) if copy_first else self
         spare.sink = lambda *_: None
         spare.servo.core.prime()
         spare.dsp.prime()
