@@ -49,8 +49,6 @@ _CTX = mp.get_context("fork")
 STOP_S = 2.0
 # How long Ctrl-C waits for the servo's e-stop to show in the log before stopping the rig.
 ESTOP_WAIT_S = 1.0
-# Whether a launcher in this process has made its full collection before a fork.
-_COLLECTED_IN_FULL = False
 
 
 def run_processes(cfg: RigConfig, out_dir: Path | None,
@@ -101,13 +99,8 @@ def run_processes(cfg: RigConfig, out_dir: Path | None,
         InlineRig(cfg).prime(copy_first=False)  # a rig built to be thrown away
         # the collection before the fork (below) here, before the boards: it takes a
         # tenth of a second or more, and until the processors run a kill of this process
-        # leaves the boards behind. A full one at this process's first run (the imports'
-        # garbage); after that the young generations only: walking the old one again
-        # took 0.12-0.15 s a run in a bench's process and freed nothing (what an earlier
-        # run left there goes with the interpreter's own full collections)
-        global _COLLECTED_IN_FULL
-        gc.collect(1 if _COLLECTED_IN_FULL else 2)
-        _COLLECTED_IN_FULL = True
+        # leaves the boards behind
+        gc.collect()
         for name, parts in lay.items():
             try:
                 boards[name] = Board.create(f"{token}_{name}", parts)
