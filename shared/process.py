@@ -27,8 +27,9 @@ FLUSH_S = 1.0
 # A finished processor waits this long at most for the launcher to read its memory and
 # release it (the launcher may be gone).
 RELEASE_S = 5.0
-# A wait polls a computing producer for at most this long, then sleeps on its doorbell (a
-# tick's work is well under a millisecond; one that takes longer has stalled or stopped).
+# A wait polls (a computing producer) or yields (while the chain runs elsewhere) for at
+# most this long, then sleeps on its doorbell (a tick's work is well under a millisecond;
+# one that takes longer has stalled or stopped).
 _POLL_S = 0.005
 # A poll that has lasted this long may share its core with the producer (or the producer
 # lost its core): from then on each look yields the core. Not before: under EEVDF (Linux
@@ -466,10 +467,15 @@ class Peer:
 
         The tick is a chain, so one processor computes at a time. While the one I wait
         for is computing (producer_busy() is true) I poll, on the core it does not use,
-        and see its output within microseconds; otherwise I sleep on my doorbell, which
-        its predecessor rings when it hands over. Where the launcher finds other programs
-        loading the cores (clock.contended, rig/scheduling.py) I never poll: there is no
-        core the producer does not need.
+        and see its output within microseconds. Before that, while the chain runs through
+        the others, I stay runnable and yield my core at every look (sched_yield): the
+        one processor pinned beside me gets the core whenever it has work, and I am on it
+        the moment my producer starts, with no wake-up to wait for (a doorbell's wake-up
+        cost more than the whole hand-off on this machine's virtual CPUs). A wait that
+        has lasted 5 ms sleeps on my doorbell, which its predecessor rings when it hands
+        over. Where the launcher finds other programs loading the cores (clock.contended,
+        rig/scheduling.py) I neither poll nor yield but sleep at once: there is no core
+        the producer does not need, and a yielder would give its slice to a busy loop.
 
         A waiting process keeps beating: the heartbeat says "alive", so the watchdog names
         the one processor that really stopped, not the peers stuck waiting for it."""
@@ -480,8 +486,11 @@ class Peer:
             return
         if self._trace is not None:
             self._trace.waiting()
-        if self._contended.get():  # others load the cores: polling would take the
-            producer_busy = None  # producer's core (rig/scheduling.py), so sleep at once
+        # yield while the chain runs; where others load the cores, polling would take the
+        # producer's core (rig/scheduling.py), so sleep at once
+        yielding = not self._contended.get()
+        if not yielding:
+            producer_busy = None
         abort = self._abort
         mine = self._mine_asleep
         now = time.monotonic()
@@ -502,12 +511,16 @@ class Peer:
                 self.beat()
                 if now > stop_polling:  # it is not computing after all (stopped, or slow)
                     producer_busy = None
+                    yielding = False
                 share = now > share_from
                 if self.on_wait is not None:
                     self.on_wait()
             if producer_busy is not None and producer_busy():
                 if share:
                     os.sched_yield()  # should the scheduler share my core with it
+                continue
+            if yielding:  # the chain runs elsewhere: let my core's other processor work
+                os.sched_yield()
                 continue
             mine.put(1)  # sync: say I sleep, then take a last look
             fence()  # sync: my flag is visible before that look (see publish)
