@@ -69,11 +69,15 @@ def can_leave_idle_policy() -> bool:
 class OtherLoad:
     """How much of the machine's CPU time other programs took since it was made: all the
     cores' busy time (/proc/stat) less this process's and the given processes' own
-    (/proc/PID/stat), as a share of the cores' time. None where /proc does not say."""
+    (/proc/PID/stat), as a share of the cores' time. None where /proc does not say.
 
-    def __init__(self) -> None:
+    running: the rig's processes that already run when it is made (the looks during a
+    run): only what they take from then on is the rig's, not their whole CPU time so far,
+    which after a second of the run outweighed anything others took and hid them."""
+
+    def __init__(self, running: Iterable[int | None] = ()) -> None:
         self._t0 = self._machine()
-        self._own0 = self._own(())
+        self._own0 = self._own(running)
 
     @staticmethod
     def _machine() -> tuple[int, int] | None:
@@ -100,8 +104,9 @@ class OtherLoad:
         return total
 
     def share(self, children: Iterable[int | None] = ()) -> float | None:
-        """Others' share of the cores since this was made; children: processes this one
-        started meanwhile (their whole CPU time is ours, not others')."""
+        """Others' share of the cores since this was made; children: the rig's processes,
+        those started meanwhile (their whole CPU time is ours, not others') and those given
+        as running when it was made."""
         t1 = self._machine()
         if self._t0 is None or t1 is None or t1[1] <= self._t0[1]:
             return None
@@ -147,7 +152,7 @@ class Background:
                     pass
         if self._changed:
             self._pin()
-        self._load = OtherLoad()
+        self._load = OtherLoad(self.children)
         self._look_at = time.monotonic() + LOOK_S
         return self
 
@@ -163,7 +168,7 @@ class Background:
             self.contended.put(int(busy))
         if busy and self._changed:
             self.back_to_normal()
-        self._load = OtherLoad()
+        self._load = OtherLoad(self.children)
         self._look_at = time.monotonic() + LOOK_S
 
     def _pin(self) -> None:

@@ -84,7 +84,7 @@ class Watch:
 
     def __init__(self, pids: Mapping[str, int]) -> None:
         self.pids = dict(pids)
-        self._load = OtherLoad()
+        self._load = OtherLoad(self.pids.values())  # they run already
         self._cpu = cpu_times()
         self._self = process_times("self")
         self._procs = {p: process_times(pid) for p, pid in self.pids.items()}

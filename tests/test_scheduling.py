@@ -86,6 +86,30 @@ def test_others_load_counts_other_programs_but_not_the_rigs_own_processes():
     assert as_others - as_ours > 0.3 / cores
 
 
+def test_a_look_during_the_run_still_sees_other_programs_after_the_rigs_first_second():
+    # the looks the launcher takes every 0.5 s of a run: the rig's processes have run
+    # (and spent CPU) for a while by then; only what they take from the look on is theirs
+    code = "import time\nt = time.time()\nwhile time.time() - t < {}: pass"
+    ours = subprocess.Popen([sys.executable, "-c", code.format(6)])
+    other = None
+    try:
+        time.sleep(1.5)  # the rig's process has about 1.5 s of CPU behind it
+        other = subprocess.Popen([sys.executable, "-c", code.format(4)])
+        time.sleep(0.3)
+        load = scheduling.OtherLoad([ours.pid])
+        time.sleep(0.8)
+        share = load.share([ours.pid])
+    finally:
+        for p in (ours, other):
+            if p is not None:
+                p.kill()
+                p.wait(timeout=30)
+    assert share is not None
+    cores = os.cpu_count() or 1
+    # the other program spun for the whole look: about a core's worth of the machine
+    assert share > 0.3 / cores
+
+
 @needs_restore
 def test_the_chain_is_pinned_to_alternate_cores_while_idle_and_freed_after():
     cpus = sorted(os.sched_getaffinity(0))
