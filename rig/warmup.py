@@ -1,0 +1,60 @@
+"""A cold kernel cache compiled in two processes at once: the plant's kernels in one, the
+three boards' (servo, force DSP, host) in the other. numba compiles one kernel at a time
+in a process, so a cold cache costs a run its whole compile in series (24 s on this
+2-core machine); split in two it took 16.5 s, after which a run only loads the caches
+(2.3 s). numba writes each cache file whole and renames it into place, so two processes
+that both compile a shared helper leave one good copy.
+
+The test session calls it at its start when any kernel lacks its cache
+(tests/conftest.py); `python3 -m rig.warmup` does it by hand."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+PARTS = ("plant", "boards")
+
+
+def compile_part(part: str) -> None:
+    """Compile (or load) one part's kernels in this process: the plant's first step, or
+    the servo's, the force DSP's and the host's primes."""
+    if part not in PARTS:
+        raise ValueError(f"no part {part!r} (one of {', '.join(PARTS)})")
+    import numpy as np
+
+    from rig.inline import InlineRig
+    from shared.config import load_config
+
+    rig = InlineRig(load_config())
+    rig.sink = lambda *_: None
+    if part == "plant":
+        rig.plant.step(0, np.zeros(2))
+    else:
+        rig.servo.core.prime()
+        rig.dsp.prime()
+        rig.host.prime()
+
+
+def warm(timeout_s: float = 600.0) -> None:
+    """Compile every part at once, one process each; RuntimeError if one fails."""
+    procs = {p: subprocess.Popen([sys.executable, "-m", "rig.warmup", p]) for p in PARTS}
+    try:
+        failed = [p for p, proc in procs.items() if proc.wait(timeout_s) != 0]
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    if failed:
+        raise RuntimeError(f"rig.warmup: compiling {', '.join(failed)} failed")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1:
+        compile_part(sys.argv[1])
+    else:
+        from shared.jitcache import drop_stale
+
+        drop_stale()  # caches of edited sources would be loaded, not rebuilt
+        warm()
