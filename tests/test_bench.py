@@ -260,6 +260,7 @@ def test_the_wall_bench_runs_fewer_contacts_by_default():
         == bench.default_contacts("inline") == 20
 
 
+@pytest.mark.slow
 def test_a_wall_contact_that_ends_in_a_safe_stop_is_left_out_and_said(tmp_path):
     """Under the wall clock a machine that starves the rig trips the servo's interlocks:
     the bench counts that contact, says why, pairs the rest, and goes on; under a

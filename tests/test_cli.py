@@ -34,6 +34,7 @@ def test_help_everywhere(args):
     (["impact", "--config", "/nonexistent.toml"], "no such config file"),
     (["frobnicate"], "invalid choice"),
 ])
+@pytest.mark.slow
 def test_bad_input_is_one_line_and_exit_2(args, needle):
     r = run_rig(*args, timeout=60)
     assert r.returncode == 2

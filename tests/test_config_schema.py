@@ -72,6 +72,7 @@ def test_keys_carry_their_defaults_and_docs():
     assert "penetration" in contact["loss_gap_m"]["description"]
 
 
+@pytest.mark.slow
 def test_cli_schema_and_show():
     out = run_rig("config", "schema")
     assert out.returncode == 0 and json.loads(out.stdout) == json_schema()

@@ -123,6 +123,7 @@ def test_xi_hat_converges_on_the_cylinder(xi0, gamma_f):
     assert s["rebounds"] <= 1
 
 
+@pytest.mark.slow
 def test_xi_hat_bias_on_the_cylinder_is_the_joint_friction():
     # the adaptation also absorbs the joints' friction, which resists travel like the
     # surface's: without it the bias goes (measured 0.2156 with it, 0.1980 without)
@@ -153,12 +154,14 @@ def test_xi_hat_converges_in_finishing_mode_1(xi0, gamma_f):
     assert s["rebounds"] == 0
 
 
+@pytest.mark.slow
 def test_xi_adaptation_improves_tangential_tracking_in_finishing_mode_1():
     on, _, _ = run("finishing-mode-1")
     off, _, _ = run("finishing-mode-1", None, "servo.adapt_xi=false")
     assert on["tangential_error_rms_m"] < 0.9 * off["tangential_error_rms_m"]
 
 
+@pytest.mark.slow
 def test_the_tangential_force_coupling_decides_whether_the_force_loop_flutters():
     # docs/control.md, "Travel direction": stable where the tangential force's inertial
     # coupling into the normal, F_t^T H n, is positive; the same law, signs and gains

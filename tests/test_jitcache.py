@@ -11,6 +11,8 @@ import sys
 import uuid
 from pathlib import Path
 
+import pytest
+
 from shared.jitcache import drop_stale, uncompiled
 
 
@@ -85,6 +87,7 @@ def _calls_in_a_fresh_process(root: Path, pkg: str) -> list:
     return json.loads(r.stdout)
 
 
+@pytest.mark.slow
 def test_a_first_call_is_counted_as_compiled_and_a_cached_one_is_not(tmp_path):
     pkg = f"kpkg_{uuid.uuid4().hex[:8]}"
     (tmp_path / pkg).mkdir()

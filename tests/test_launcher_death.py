@@ -86,6 +86,7 @@ def _end(proc: subprocess.Popen, kids: list[int] = ()) -> None:
 CLOCKS = {"virtual": ("--cycles", "20"), "wall": ("--clock", "wall")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("clock", sorted(CLOCKS))
 @pytest.mark.parametrize("whom", ["launcher", "group"])
 def test_a_killed_launcher_leaves_a_safe_stop_no_process_no_segment_and_a_log(
@@ -134,6 +135,7 @@ def test_a_killed_launcher_leaves_a_safe_stop_no_process_no_segment_and_a_log(
         assert ticks and read_config(part)["run"]["clock"] == clock
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_take_the_ctrl_c_path(tmp_path, sig):
     proc = _start(tmp_path, "--cycles", "20")
@@ -156,6 +158,7 @@ def test_sigterm_and_sighup_take_the_ctrl_c_path(tmp_path, sig):
     assert any("emergency stop" in m["detail"] for _, m in msgs["/servo/events"])
 
 
+@pytest.mark.slow
 def test_ctrl_z_stops_the_processors_with_the_launcher_and_a_continued_run_completes(
         tmp_path):
     proc = _start(tmp_path, "--cycles", "3")

@@ -48,6 +48,7 @@ def _message_class(channel: dict):
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("clock", ["inline", "virtual"])
 def test_a_client_receives_servo_ticks_that_decode_with_the_advertised_schema(clock):
     with LiveView(0) as view, connect(view.url, subprotocols=[SUBPROTOCOL], open_timeout=10,

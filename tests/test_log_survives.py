@@ -116,6 +116,7 @@ def test_a_folder_without_room_for_the_log_is_refused_before_the_run(tmp_path, m
         OutDir.claim(tmp_path, "rig run", 12.0)
 
 
+@pytest.mark.slow
 def test_a_faulted_run_leaves_no_summary_of_an_earlier_run(tmp_path):
     r = _rig("run", "--clock", "inline", "--set", "run.duration_s=1", "--out", str(tmp_path))
     assert r.returncode == 0, r.stderr
@@ -128,6 +129,7 @@ def test_a_faulted_run_leaves_no_summary_of_an_earlier_run(tmp_path):
     assert [m["process"] for _, m in faults] == ["force_dsp"]
 
 
+@pytest.mark.slow
 def test_a_reader_that_leaves_never_hides_a_failure(tmp_path):
     # `rig run ... 2>&1 | true`: the reader is gone before the fault is reported
     p = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "--set", "run.duration_s=1",
@@ -157,6 +159,7 @@ def test_a_reader_that_leaves_never_hides_a_failure(tmp_path):
         "error: rig: cannot write to stdout: No space left on device"]
 
 
+@pytest.mark.slow
 def test_a_sweep_with_a_failing_point_fails_through_a_closed_pipe(tmp_path):
     spec = tmp_path / "s.toml"
     spec.write_text('[sweep]\ndesign = "grid"\n[base]\nclock = "virtual"\n'
@@ -177,6 +180,7 @@ def _small_shm_works() -> bool:
     return r.returncode == 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not _small_shm_works(), reason="needs root and a mount namespace")
 def test_a_dev_shm_too_small_for_the_boards_is_refused_before_the_run(tmp_path):
     # a /dev/shm smaller than the boards (about 9 MiB, whatever the cycles: the table holds

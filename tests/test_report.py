@@ -98,6 +98,7 @@ def test_every_panel_is_labelled_with_units_and_has_a_legend(run_data):
         assert fig.legends or any(ax.get_legend() for ax in fig.axes), name
 
 
+@pytest.mark.slow
 def test_the_force_figure_draws_the_set_point_and_the_path_both_walls(run_data):
     from rig.report import fig_normal_force, fig_path
 

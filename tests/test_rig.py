@@ -31,6 +31,7 @@ def cycles_as_read(*overrides: str) -> tuple[dict, RigConfig]:
     return s, cfg
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("control", ["transition", "direct"])
 def test_transition_study_without_uncertainty(control):
     """zeta = 0: both controls peak inside 45-80 N as read and never rebound (the thesis:
@@ -40,6 +41,7 @@ def test_transition_study_without_uncertainty(control):
     assert s["observed_rebounds"] == 0 and s["rebounds"] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("speed", ["low", "high"])
 def test_transition_control_beats_direct_switch_at_5mm(speed):
     """zeta = 5 mm over the thesis's three cycles, as read: the direct switch peaks at least
@@ -55,6 +57,7 @@ def test_transition_control_beats_direct_switch_at_5mm(speed):
     assert t["switching_delay_s"] is not None and d["switch_s"] is None
 
 
+@pytest.mark.slow
 def test_the_direct_switchs_adaptation_drifts_in_contact_and_its_landings_worsen():
     """The direct switch ignores contact, so its unconstrained adaptive law runs while the
     wall holds the tip (from the early touch to A, and from B until the plan leaves the
@@ -189,6 +192,7 @@ def test_same_seed_same_run_other_seed_other_noise():
     (["run", "--zeta", "-1"], "--zeta"),
     (["run", "--clock", "wall", "--set", "wall.spin_s=-1"], "wall.spin_s"),
 ])
+@pytest.mark.slow
 def test_bad_runs_are_refused_with_one_line(args, needle, tmp_path):
     r = run_rig(*args, "--out", str(tmp_path), timeout=120)
     assert r.returncode == 2, r.stderr

@@ -86,6 +86,7 @@ def test_others_load_counts_other_programs_but_not_the_rigs_own_processes():
     assert as_others - as_ours > 0.3 / cores
 
 
+@pytest.mark.slow
 def test_a_look_during_the_run_still_sees_other_programs_after_the_rigs_first_second():
     # the looks the launcher takes every 0.5 s of a run: the rig's processes have run
     # (and spent CPU) for a while by then; only what they take from the look on is theirs

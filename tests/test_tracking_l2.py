@@ -37,6 +37,7 @@ def test_summary_has_the_tracking_error_l2_of_every_cycle(free_motion):
     assert 0.05 < l2["tip_m"][0] / math.hypot(l2["q1_rad"][0], l2["q2_rad"][0]) < 1.0
 
 
+@pytest.mark.slow
 def test_the_table_of_a_run_without_contact_shows_them(free_motion, capsys, tmp_path):
     r, _ = free_motion
     argv = ["run", "--experiment", "free-motion-2", "--clock", "inline", "--cycles", "3",

@@ -51,6 +51,7 @@ def child():
         p.wait(10)
 
 
+@pytest.mark.slow
 def test_asleep_stopped_spinning_and_gone_are_hung(child):
     judge = SilenceJudge(0.5)
     asleep = child("sleep", "30")
@@ -98,6 +99,7 @@ def _cfg(*sets: str) -> RigConfig:
     return load_config([CONFIG_DIR / "modes" / "mode5.toml"], list(sets))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="pins a busy loop to one core of two")
 def test_a_force_dsp_starved_past_the_dsp_watchdog_is_not_called_hung(tmp_path):
     """Under the virtual clock: the force DSP at SCHED_IDLE on a core a busy loop holds,
@@ -144,6 +146,7 @@ def test_a_force_dsp_starved_past_the_dsp_watchdog_is_not_called_hung(tmp_path):
     assert "/rig/faults" not in messages
 
 
+@pytest.mark.slow
 def test_a_force_dsp_stopped_by_a_signal_is_still_detected_under_the_virtual_clock(
         tmp_path):
     cfg = _cfg("run.duration_s=6.0", 'inject.events=["force_dsp:stop@1.0"]')
@@ -154,6 +157,7 @@ def test_a_force_dsp_stopped_by_a_signal_is_still_detected_under_the_virtual_clo
     assert time.monotonic() - t0 < 60
 
 
+@pytest.mark.slow
 def test_a_recorder_stalled_for_seconds_holds_the_rig_up_and_loses_nothing():
     """The launcher's recording loop stops for 5 s (longer than the DSP watchdog): the
     telemetry mailboxes fill, every processor waits for room, beating, and nothing is
