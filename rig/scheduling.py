@@ -86,8 +86,12 @@ class OtherLoad:
                 cpu = [int(x) for x in f.readline().split()[1:]]
         except (OSError, ValueError):
             return None
+        # busy: user, nice, system, irq, softirq; not idle or iowait, and not steal (the
+        # hypervisor running other machines: no program here takes a core from the rig,
+        # and the idle-class recorder still gets every idle one)
         idle = cpu[3] + (cpu[4] if len(cpu) > 4 else 0)
-        return sum(cpu[:8]) - idle, sum(cpu[:8])
+        steal = cpu[7] if len(cpu) > 7 else 0
+        return sum(cpu[:8]) - idle - steal, sum(cpu[:8])
 
     @staticmethod
     def _own(pids: Iterable[int | None]) -> int:
