@@ -203,6 +203,9 @@ def run(experiment: str | None = None, mode: int | None = None,
 
         held = OutDir.claim(out_dir, "rig run", end_s)  # locked, checked and cleared
     try:
+        from rig.warmup import warm_if_cold
+
+        warm_if_cold()  # a first run: its kernels compiled in two processes at once
         if live is None or live is False:
             return _execute(cfg, out_dir, progress)
         from rig.live import DEFAULT_PORT, LiveView

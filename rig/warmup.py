@@ -6,12 +6,15 @@ in a process, so a cold cache costs a run its whole compile in series (24 s on t
 that both compile a shared helper leave one good copy.
 
 The test session calls it at its start when any kernel lacks its cache
-(tests/conftest.py); `python3 -m rig.warmup` does it by hand."""
+(tests/conftest.py), `rig run` when none has one (a first run after an install or an edit,
+rig/cli.py); `python3 -m rig.warmup` does it by hand."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 
 PARTS = ("plant", "boards")
 
@@ -36,11 +39,20 @@ def compile_part(part: str) -> None:
         rig.host.prime()
 
 
-def warm(timeout_s: float = 600.0) -> None:
-    """Compile every part at once, one process each; RuntimeError if one fails."""
+def warm(timeout_s: float = 600.0,
+         progress: Callable[[], None] | None = None) -> None:
+    """Compile every part at once, one process each; RuntimeError if one fails.
+    progress: called about every 0.25 s while they compile (a progress line's update)."""
     procs = {p: subprocess.Popen([sys.executable, "-m", "rig.warmup", p]) for p in PARTS}
+    give_up = time.monotonic() + timeout_s
     try:
-        failed = [p for p, proc in procs.items() if proc.wait(timeout_s) != 0]
+        while any(proc.poll() is None for proc in procs.values()):
+            if time.monotonic() > give_up:
+                raise RuntimeError(f"rig.warmup: not done in {timeout_s:g} s")
+            if progress is not None:
+                progress()
+            time.sleep(0.25)
+        failed = [p for p, proc in procs.items() if proc.returncode != 0]
     finally:
         for proc in procs.values():
             if proc.poll() is None:
@@ -48,6 +60,23 @@ def warm(timeout_s: float = 600.0) -> None:
                 proc.wait()
     if failed:
         raise RuntimeError(f"rig.warmup: compiling {', '.join(failed)} failed")
+
+
+def warm_if_cold() -> None:
+    """A run's first compile, when no kernel has a cache (a first run after an install or
+    an edit): both parts at once, the progress told to the run's progress line
+    (shared.jitcache.compiled_elsewhere). Best effort: if a part fails, the run compiles
+    what is left itself, and says why it fails if it does."""
+    from shared.jitcache import cached_files, cold, compiled_elsewhere, uncompiled
+
+    if not cold():
+        return
+    of, start = uncompiled(), cached_files()
+    compiled_elsewhere(0, of)
+    try:
+        warm(progress=lambda: compiled_elsewhere(min(of, cached_files() - start), of))
+    except RuntimeError:
+        pass
 
 
 if __name__ == "__main__":

@@ -11,12 +11,15 @@ loads a cache on a kernel's first call, not on import.
 
 A first run (after an install, or after an edit dropped the caches) compiles the kernels
 it calls before its first tick: watch_compiles() tells a progress line how many of the
-kernels not yet cached have been compiled, so the run says what it is doing."""
+kernels not yet cached have been compiled, so the run says what it is doing; a run that
+finds no kernel cached compiles them first in two processes (rig/warmup.py), which it
+tells the same way (compiled_elsewhere)."""
 
 from __future__ import annotations
 
 import ast
 import hashlib
+import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -61,20 +64,46 @@ def _is_kernel(fn: ast.FunctionDef) -> bool:
     return False
 
 
-def uncompiled(root: Path = _ROOT, packages: tuple[str, ...] = PACKAGES) -> int:
-    """How many of the packages' kernels have no cached machine code: no numba index file
-    (module.function-line.pyXY.nbi in the package's __pycache__, the line being the
-    decorator's). A run compiles those it calls, so at most this many."""
+def _cached(root: Path, packages: tuple[str, ...]) -> Iterator[bool]:
+    """For each of the packages' kernels, whether it has cached machine code: a numba
+    index file (module.function-line.pyXY.nbi in the package's __pycache__, the line being
+    the decorator's)."""
     tag = f"py{sys.version_info[0]}{sys.version_info[1]}"
-    missing = 0
     for pkg, src in _kernel_sources(root, packages):
         cache = root / pkg / "__pycache__"
         for node in ast.parse(src.read_text()).body:
             if isinstance(node, ast.FunctionDef) and _is_kernel(node):
                 line = node.decorator_list[0].lineno
-                if not (cache / f"{src.stem}.{node.name}-{line}.{tag}.nbi").exists():
-                    missing += 1
-    return missing
+                yield (cache / f"{src.stem}.{node.name}-{line}.{tag}.nbi").exists()
+
+
+def uncompiled(root: Path = _ROOT, packages: tuple[str, ...] = PACKAGES) -> int:
+    """How many of the packages' kernels have no cached machine code. A run compiles those
+    it calls, so at most this many."""
+    return sum(not c for c in _cached(root, packages))
+
+
+def cold(root: Path = _ROOT, packages: tuple[str, ...] = PACKAGES) -> bool:
+    """Whether no kernel has cached machine code (a fresh install, or an edit dropped them
+    all) and numba can write the caches here (not an installed, read-only copy)."""
+    writable = os.access(root / packages[0], os.W_OK)
+    return writable and not any(_cached(root, packages))
+
+
+def cached_files(root: Path = _ROOT, packages: tuple[str, ...] = PACKAGES) -> int:
+    """How many kernel index files the packages' caches hold (a directory listing: cheap
+    enough to poll while other processes compile)."""
+    return sum(1 for pkg in packages for _ in (root / pkg / "__pycache__").glob("*.nbi"))
+
+
+_WATCHERS: list[Callable[[int, int], None]] = []  # the on_compiled of each watch_compiles
+
+
+def compiled_elsewhere(done: int, of: int) -> None:
+    """Kernels compiled by other processes for this one (rig/warmup.py): told to every
+    watch_compiles, as its own compiles are."""
+    for on_compiled in list(_WATCHERS):
+        on_compiled(done, of)
 
 
 @contextmanager
@@ -105,9 +134,11 @@ def watch_compiles(on_compiled: Callable[[int, int], None], root: Path = _ROOT,
 
     listener = _Listener()
     event.register("numba:compile", listener)
+    _WATCHERS.append(on_compiled)
     try:
         yield
     finally:
+        _WATCHERS.remove(on_compiled)
         event.unregister("numba:compile", listener)
 
 
