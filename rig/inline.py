@@ -237,19 +237,19 @@ def run_inline(cfg: RigConfig, out_dir: Path | None,
         startup = time.perf_counter() - wall0
         facts = rig.run(progress)
         sink.flush()
-        if facts["fault"]:
-            # the last tick's time, as the processes' servo watermark gives it, and the
-            # launcher's words for the same stop
+        # the launcher's words for a safe stop, in the log and the error alike
+        stop = f"servo_dsp safe stop: {facts['fault']}" if facts["fault"] else None
+        if stop:
+            # the last tick's time, as the processes' servo watermark gives it
             t_ns = to_ns(facts["sim_time_s"]) - to_ns(cfg.servo.period_s)
             emit(RIG_FAULTS.topic, t_ns, {"t_ns": t_ns, "process": "servo_dsp",
-                                          "reason": f"servo_dsp safe stop: {facts['fault']}"})
+                                          "reason": stop})
     finally:
         if rec is not None:
             rec.close()
-    if facts["fault"]:
+    if stop:
         facts["wall_time_s"] = time.perf_counter() - wall0
-        raise RigFaultError("servo_dsp", f"servo_dsp safe stop: {facts['fault']}",
-                            partial=(messages, facts))
+        raise RigFaultError("servo_dsp", stop, partial=(messages, facts))
     # start-up: planning, building the cores and loading their compiled kernels; wall
     # time: the run itself, from the first tick to the finished log
     facts["startup_s"] = startup

@@ -5,9 +5,10 @@ in a process, so a cold cache costs a run its whole compile in series (24 s on t
 (2.3 s). numba writes each cache file whole and renames it into place, so two processes
 that both compile a shared helper leave one good copy.
 
-The test session calls it at its start when any kernel lacks its cache
-(tests/conftest.py), `rig run` when none has one (a first run after an install or an edit,
-rig/cli.py); `python3 -m rig.warmup` does it by hand."""
+A run (rig.api.run, so `rig run`) and the test session (tests/conftest.py) call
+warm_if_cold before anything compiles: it warms up only where no kernel has a cache (a
+fresh install or clone, or an edit that dropped them all); `python3 -m rig.warmup` does it
+by hand."""
 
 from __future__ import annotations
 

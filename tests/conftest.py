@@ -12,16 +12,15 @@ import time
 import pytest
 
 from shared.config import RigConfig, load_config
-from shared.jitcache import drop_stale, uncompiled
+from shared.jitcache import drop_stale
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     # kernels compiled from sources edited since would run their old code (shared/jitcache.py)
     drop_stale()
-    if uncompiled():  # a fresh clone, or an edit: compile in two processes at once
-        from rig.warmup import warm
+    from rig.warmup import warm_if_cold
 
-        warm()
+    warm_if_cold()  # a fresh clone, or an edit: compile in two processes at once
 
 
 @pytest.fixture
